@@ -1,0 +1,84 @@
+use std::path::PathBuf;
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use lidar_ood::generate::{self, Options, Shard};
+use lidar_ood::manifest::Manifest;
+
+/// Generate one split of an OoD dataset (PROTOCOL.md sections 1-7).
+#[derive(clap::Args)]
+pub struct Args {
+    /// Manifest: a path, or a built-in name (semantickitti-ood, semanticposs-ood, nuscenes-ood).
+    #[arg(long)]
+    manifest: String,
+    /// Split defined by the manifest (single, multi).
+    #[arg(long)]
+    split: String,
+    /// Base dataset folder (the layout the manifest names).
+    #[arg(long)]
+    base: PathBuf,
+    /// ModelNet40 root (<class>/{train,test}/*.off).
+    #[arg(long)]
+    modelnet: PathBuf,
+    /// Output folder (SemanticKITTI layout). Re-running resumes.
+    #[arg(long)]
+    out: PathBuf,
+    /// Seed (default: the manifest's).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Process only shard K of N (scan i belongs to shard i mod N).
+    #[arg(long)]
+    shard: Option<Shard>,
+    /// Only the first N scans of the list.
+    #[arg(long)]
+    limit: Option<usize>,
+    /// Comma-separated sequences to use instead of the manifest's list.
+    #[arg(long, value_delimiter = ',')]
+    sequences: Option<Vec<String>>,
+}
+
+pub fn run(args: Args) -> lidar_ood::Result<()> {
+    let manifest = Manifest::load(&args.manifest)?;
+    let mut opts = Options {
+        manifest,
+        split: args.split,
+        base: args.base,
+        modelnet: args.modelnet,
+        out: args.out,
+        seed: args.seed,
+        shard: args.shard,
+        limit: args.limit,
+        sequences: args.sequences,
+        on_scan: None,
+    };
+    let total = generate::scan_list(&opts)?.len();
+    let bar = ProgressBar::with_draw_target(Some(total as u64), ProgressDrawTarget::stderr());
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} scans {elapsed} eta {eta}")
+            .expect("valid template"),
+    );
+    let b = bar.clone();
+    opts.on_scan = Some(Box::new(move || b.inc(1)));
+    let summary = crate::cmd::with_jobs(args.jobs, || generate::run(&opts))?;
+    bar.finish_and_clear();
+    let reasons: Vec<String> = summary
+        .failures_by_reason
+        .iter()
+        .map(|(r, n)| format!("{r} {n}"))
+        .collect();
+    println!(
+        "{} scans ({} generated, {} resumed), {} objects placed, {} failed{}, median {} points/object, {:.2} s{}",
+        summary.scans,
+        summary.scans_processed,
+        summary.scans_resumed,
+        summary.objects,
+        summary.failures,
+        if reasons.is_empty() { String::new() } else { format!(" ({})", reasons.join(", ")) },
+        summary.median_points_per_object.map_or("-".into(), |m| m.to_string()),
+        summary.seconds,
+        if summary.finalized { String::new() } else { format!("; {} scans of other shards still missing, not finalized", summary.missing_scans) }
+    );
+    Ok(())
+}

@@ -1,0 +1,109 @@
+//! Meshes prepared for insertion, parsed lazily (only the models a run selects), each once,
+//! and shared by all threads.
+
+use std::path::PathBuf;
+use std::sync::{Arc, OnceLock};
+
+use sha2::{Digest, Sha256};
+
+use crate::error::{Error, Result};
+use crate::manifest::hex;
+use crate::mesh::{load_mesh, parse_off, Mesh};
+use crate::modelnet::ModelIndex;
+
+/// A mesh normalised for placement: centred in x/y on its bounding box, lowest point at z = 0.
+#[derive(Debug)]
+pub struct PreparedMesh {
+    pub mesh: Mesh,
+    /// Largest bounding-box extent in file units (the size draw scales it to metres).
+    pub max_extent: f64,
+    /// Model path relative to the ModelNet root, with `/` separators.
+    pub rel_path: String,
+    pub sha256: String,
+}
+
+pub struct MeshCache {
+    index: ModelIndex,
+    /// One slot per (class, model), in the index's order.
+    slots: Vec<Vec<OnceLock<Result<Arc<PreparedMesh>, String>>>>,
+    class_names: Vec<String>,
+}
+
+impl MeshCache {
+    pub fn new(index: ModelIndex) -> Self {
+        let class_names: Vec<String> = index.by_class.keys().cloned().collect();
+        let slots = index
+            .by_class
+            .values()
+            .map(|files| (0..files.len()).map(|_| OnceLock::new()).collect())
+            .collect();
+        MeshCache {
+            index,
+            slots,
+            class_names,
+        }
+    }
+
+    pub fn models_of(&self, class: &str) -> usize {
+        self.index.by_class.get(class).map_or(0, Vec::len)
+    }
+
+    pub fn index(&self) -> &ModelIndex {
+        &self.index
+    }
+
+    /// The prepared mesh of model `model` of `class`, parsing it on first use.
+    pub fn get(&self, class: &str, model: usize) -> Result<Arc<PreparedMesh>> {
+        let ci = self
+            .class_names
+            .iter()
+            .position(|c| c == class)
+            .ok_or_else(|| Error::usage(format!("class {class} is not indexed")))?;
+        let path = &self.index.by_class[class][model];
+        let slot = &self.slots[ci][model];
+        slot.get_or_init(|| {
+            prepare(path, &self.index.root)
+                .map(Arc::new)
+                .map_err(|e| e.to_string())
+        })
+        .clone()
+        .map_err(|m| Error::Usage(m))
+    }
+}
+
+fn prepare(path: &PathBuf, root: &std::path::Path) -> Result<PreparedMesh> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let sha256 = hex(&Sha256::digest(&bytes));
+    let loaded = if path
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("off"))
+    {
+        parse_off(&bytes).map_err(|m| Error::invalid(path, m))?
+    } else {
+        load_mesh(path)?
+    };
+    let mut mesh = loaded.mesh;
+    let (lo, hi) = mesh.bounds();
+    let max_extent = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max);
+    if !(max_extent > 0.0) {
+        return Err(Error::invalid(path, "mesh has zero extent"));
+    }
+    let (cx, cy) = (0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]));
+    for v in mesh.vertices.iter_mut() {
+        *v = [v[0] - cx, v[1] - cy, v[2] - lo[2]];
+    }
+    let rel_path = path
+        .strip_prefix(root)
+        .unwrap_or(path)
+        .components()
+        .map(|c| c.as_os_str().to_string_lossy())
+        .collect::<Vec<_>>()
+        .join("/");
+    Ok(PreparedMesh {
+        mesh,
+        max_extent,
+        rel_path,
+        sha256,
+    })
+}

@@ -1,0 +1,225 @@
+//! Stage "occlude": one z-buffer over the scan and the placed objects' surface samples
+//! (PROTOCOL.md section 4). Only the cells an object touches are ever examined.
+
+use crate::io::Point;
+
+use super::place::Rejection;
+use super::project::{azimuth_bucket, mark_bucket, AzimuthIndex, Projection, AZIMUTH_BUCKETS};
+use super::sample::SurfaceSample;
+
+/// The object layer of the range image: which object won each cell, at what range, with
+/// which surface normal. Scan ranges are filled in lazily, only for touched cells.
+pub struct ObjectLayer {
+    proj: Projection,
+    owner: Vec<u16>,
+    range: Vec<f64>,
+    normal: Vec<[f64; 3]>,
+    scan_min: Vec<f64>,
+    scan_known: Vec<bool>,
+    /// Per attempt: best sample per cell, and a stamp to know which cells this attempt touched.
+    stamp: Vec<u32>,
+    attempt: u32,
+    best_range: Vec<f64>,
+    best_tri: Vec<u32>,
+    touched: Vec<u32>,
+    /// Cells each committed object won (some may be stolen later by a nearer object).
+    pub cells_of: Vec<Vec<u32>>,
+    pub visible: Vec<usize>,
+    /// Azimuth buckets any committed object touched.
+    marked: Box<[bool; AZIMUTH_BUCKETS]>,
+    /// Every cell any attempt touched, so a reset costs only what was used.
+    dirty: Vec<u32>,
+}
+
+impl ObjectLayer {
+    pub fn new(proj: Projection) -> Self {
+        let n = proj.h * proj.w;
+        ObjectLayer {
+            proj,
+            owner: vec![0; n],
+            range: vec![f64::INFINITY; n],
+            normal: vec![[0.0; 3]; n],
+            scan_min: vec![f64::INFINITY; n],
+            scan_known: vec![false; n],
+            stamp: vec![0; n],
+            attempt: 0,
+            best_range: vec![f64::INFINITY; n],
+            best_tri: vec![0; n],
+            touched: Vec::new(),
+            cells_of: Vec::new(),
+            visible: Vec::new(),
+            marked: Box::new([false; AZIMUTH_BUCKETS]),
+            dirty: Vec::new(),
+        }
+    }
+
+    pub fn fits(&self, proj: &Projection) -> bool {
+        self.proj.h == proj.h
+            && self.proj.w == proj.w
+            && self.proj.cell_angles(0) == proj.cell_angles(0)
+    }
+
+    /// Forget every object, touching only the cells that were used.
+    pub fn reset(&mut self) {
+        for &c in &self.dirty {
+            let c = c as usize;
+            self.owner[c] = 0;
+            self.range[c] = f64::INFINITY;
+            self.scan_min[c] = f64::INFINITY;
+            self.scan_known[c] = false;
+        }
+        self.dirty.clear();
+        self.cells_of.clear();
+        self.visible.clear();
+        self.marked.fill(false);
+    }
+
+    /// Try to add an object given its surface samples and placed triangles. On success it
+    /// becomes object number `cells_of.len() - 1`; cells it wins from earlier objects are
+    /// taken from them (they must keep `min_visible` cells).
+    pub fn try_add(
+        &mut self,
+        samples: &[SurfaceSample],
+        placed: &[[f64; 3]],
+        triangles: &[[u32; 3]],
+        points: &[Point],
+        azimuth: &AzimuthIndex,
+        min_visible: usize,
+    ) -> Result<usize, Rejection> {
+        self.attempt += 1;
+        let stamp = self.attempt;
+        self.touched.clear();
+        let mut marked = Box::new([false; AZIMUTH_BUCKETS]);
+        let mut last_bucket = usize::MAX;
+        for s in samples {
+            let (c, r) = self.proj.cell(s.p[0], s.p[1], s.p[2]);
+            if self.stamp[c] != stamp {
+                self.stamp[c] = stamp;
+                self.best_range[c] = r;
+                self.best_tri[c] = s.tri;
+                self.touched.push(c as u32);
+            } else if r < self.best_range[c] {
+                self.best_range[c] = r;
+                self.best_tri[c] = s.tri;
+            }
+            let b = azimuth_bucket(s.p[0], s.p[1]);
+            if b != last_bucket {
+                mark_bucket(&mut marked, b);
+                last_bucket = b;
+            }
+        }
+        // Scan minimum range for the touched cells not known yet.
+        let (proj, scan_min, scan_known, st) = (
+            &self.proj,
+            &mut self.scan_min,
+            &mut self.scan_known,
+            &self.stamp,
+        );
+        azimuth.points_in(&marked, |i| {
+            let (c, r) = proj.cell_of_point(&points[i]);
+            if st[c] == stamp && !scan_known[c] && r < scan_min[c] {
+                scan_min[c] = r;
+            }
+        });
+        for &c in &self.touched {
+            self.scan_known[c as usize] = true;
+        }
+        self.dirty.extend_from_slice(&self.touched);
+        // Cells this object would win: strictly nearer than the scan (ties go to the scan,
+        // which comes first in index order) and than any earlier object.
+        let mut wins = 0usize;
+        let mut stolen = vec![0usize; self.cells_of.len()];
+        for &c in &self.touched {
+            let c = c as usize;
+            let r = self.best_range[c];
+            if r < self.scan_min[c] && r < self.range[c] {
+                wins += 1;
+                if self.owner[c] != 0 {
+                    stolen[self.owner[c] as usize - 1] += 1;
+                }
+            }
+        }
+        if wins < min_visible {
+            return Err(Rejection::TooFewVisiblePoints);
+        }
+        if stolen
+            .iter()
+            .zip(&self.visible)
+            .any(|(s, v)| *s > 0 && v - s < min_visible)
+        {
+            return Err(Rejection::OccludesObject);
+        }
+        let id = self.cells_of.len();
+        let mut cells = Vec::with_capacity(wins);
+        for &c in &self.touched {
+            let c = c as usize;
+            let r = self.best_range[c];
+            if r < self.scan_min[c] && r < self.range[c] {
+                self.owner[c] = (id + 1) as u16;
+                self.range[c] = r;
+                self.normal[c] = face_normal(placed, triangles[self.best_tri[c] as usize]);
+                cells.push(c as u32);
+            }
+        }
+        for (k, s) in stolen.iter().enumerate() {
+            self.visible[k] -= s;
+        }
+        cells.sort_unstable();
+        self.cells_of.push(cells);
+        self.visible.push(wins);
+        for (m, n) in self.marked.iter_mut().zip(marked.iter()) {
+            *m |= *n;
+        }
+        Ok(id)
+    }
+
+    /// Cells object `id` holds at the end, in row-major order, with range and normal.
+    pub fn final_cells(&self, id: usize) -> impl Iterator<Item = (usize, f64, [f64; 3])> + '_ {
+        self.cells_of[id]
+            .iter()
+            .map(|&c| c as usize)
+            .filter(move |&c| self.owner[c] as usize == id + 1)
+            .map(move |c| (c, self.range[c], self.normal[c]))
+    }
+
+    /// Mark the scan points that lie in object-won cells (they are behind an object);
+    /// returns how many each object removed.
+    pub fn removed_scan_points(
+        &self,
+        points: &[Point],
+        azimuth: &AzimuthIndex,
+        removed: &mut [bool],
+    ) -> Vec<usize> {
+        let mut per_object = vec![0; self.cells_of.len()];
+        azimuth.points_in(&self.marked, |i| {
+            let (c, _) = self.proj.cell_of_point(&points[i]);
+            if self.owner[c] != 0 {
+                removed[i] = true;
+                per_object[self.owner[c] as usize - 1] += 1;
+            }
+        });
+        per_object
+    }
+
+    pub fn projection(&self) -> &Projection {
+        &self.proj
+    }
+}
+
+/// Unit normal of a placed triangle.
+pub fn face_normal(placed: &[[f64; 3]], t: [u32; 3]) -> [f64; 3] {
+    let [a, b, c] = t.map(|i| placed[i as usize]);
+    let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+    let v = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+    let n = [
+        u[1] * v[2] - u[2] * v[1],
+        u[2] * v[0] - u[0] * v[2],
+        u[0] * v[1] - u[1] * v[0],
+    ];
+    let l = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+    if l > 0.0 {
+        [n[0] / l, n[1] / l, n[2] / l]
+    } else {
+        [0.0, 0.0, 1.0]
+    }
+}

@@ -1,0 +1,191 @@
+//! Stage "project": the spherical range image of PROTOCOL.md section 4.
+
+use crate::io::Point;
+use crate::manifest::Sensor;
+
+/// Geometry of the H x W range image.
+#[derive(Debug, Clone, Copy)]
+pub struct Projection {
+    pub h: usize,
+    pub w: usize,
+    fov_down: f64,
+    fov: f64,
+}
+
+impl Projection {
+    pub fn new(s: &Sensor) -> Self {
+        let (up, down) = (s.fov_up_deg.to_radians(), s.fov_down_deg.to_radians());
+        Projection {
+            h: s.beams,
+            w: s.width,
+            fov_down: down,
+            fov: up - down,
+        }
+    }
+
+    /// Row-major cell index (v * W + u) and range of a point.
+    #[inline]
+    pub fn cell(&self, x: f64, y: f64, z: f64) -> (usize, f64) {
+        let r = (x * x + y * y + z * z).sqrt();
+        let u = (0.5 * (1.0 - y.atan2(x) / std::f64::consts::PI) * self.w as f64).floor();
+        let s = if r > 0.0 {
+            (z / r).clamp(-1.0, 1.0)
+        } else {
+            0.0
+        };
+        let v = ((1.0 - (s.asin() - self.fov_down) / self.fov) * self.h as f64).floor();
+        let u = (u.max(0.0) as usize).min(self.w - 1);
+        let v = (v.max(0.0) as usize).min(self.h - 1);
+        (v * self.w + u, r)
+    }
+
+    #[inline]
+    pub fn cell_of_point(&self, p: &Point) -> (usize, f64) {
+        self.cell(p[0] as f64, p[1] as f64, p[2] as f64)
+    }
+
+    /// Beam elevation of row v and azimuth of column u, at the cell centre.
+    pub fn cell_angles(&self, cell: usize) -> (f64, f64) {
+        let (v, u) = (cell / self.w, cell % self.w);
+        let el = self.fov_down + self.fov * (1.0 - (v as f64 + 0.5) / self.h as f64);
+        let az = std::f64::consts::PI * (1.0 - 2.0 * (u as f64 + 0.5) / self.w as f64);
+        (el, az)
+    }
+
+    /// The point at `range` along the beam of `cell`.
+    pub fn reproject(&self, cell: usize, range: f64) -> [f64; 3] {
+        let (el, az) = self.cell_angles(cell);
+        let (se, ce) = el.sin_cos();
+        let (sa, ca) = az.sin_cos();
+        [range * ce * ca, range * ce * sa, range * se]
+    }
+
+    /// The smaller of the two angular cell sizes (radians).
+    pub fn cell_angle(&self) -> f64 {
+        (std::f64::consts::TAU / self.w as f64).min(self.fov / self.h as f64)
+    }
+}
+
+/// Monotone stand-in for atan2 without trigonometry ("diamond angle"), in [0, 4).
+#[inline]
+fn pseudo_angle(x: f64, y: f64) -> f64 {
+    let s = x.abs() + y.abs();
+    if s == 0.0 {
+        return 0.0;
+    }
+    let t = y / s;
+    let a = if x >= 0.0 {
+        t
+    } else {
+        2.0 * if y >= 0.0 { 1.0 } else { -1.0 } - t
+    };
+    (a + 2.0).rem_euclid(4.0)
+}
+
+/// Scan points bucketed by azimuth, so an object only looks at the points in its own sector.
+pub struct AzimuthIndex {
+    start: Vec<u32>,
+    order: Vec<u32>,
+}
+
+pub const AZIMUTH_BUCKETS: usize = 1024;
+
+#[inline]
+pub fn azimuth_bucket(x: f64, y: f64) -> usize {
+    ((pseudo_angle(x, y) * (AZIMUTH_BUCKETS as f64 / 4.0)) as usize).min(AZIMUTH_BUCKETS - 1)
+}
+
+impl AzimuthIndex {
+    pub fn build(points: &[Point]) -> Self {
+        let buckets: Vec<u16> = points
+            .iter()
+            .map(|p| azimuth_bucket(p[0] as f64, p[1] as f64) as u16)
+            .collect();
+        let mut start = vec![0u32; AZIMUTH_BUCKETS + 1];
+        for &b in &buckets {
+            start[b as usize + 1] += 1;
+        }
+        for k in 0..AZIMUTH_BUCKETS {
+            start[k + 1] += start[k];
+        }
+        let mut fill = start.clone();
+        let mut order = vec![0u32; points.len()];
+        for (i, &b) in buckets.iter().enumerate() {
+            order[fill[b as usize] as usize] = i as u32;
+            fill[b as usize] += 1;
+        }
+        AzimuthIndex { start, order }
+    }
+
+    /// Points in the marked buckets, in ascending index order within each bucket.
+    pub fn points_in(&self, marked: &[bool; AZIMUTH_BUCKETS], mut f: impl FnMut(usize)) {
+        for (b, &m) in marked.iter().enumerate() {
+            if m {
+                for &i in &self.order[self.start[b] as usize..self.start[b + 1] as usize] {
+                    f(i as usize);
+                }
+            }
+        }
+    }
+}
+
+/// Mark a bucket and its neighbours (a cell's column may straddle a bucket edge).
+pub fn mark_bucket(marked: &mut [bool; AZIMUTH_BUCKETS], b: usize) {
+    marked[(b + AZIMUTH_BUCKETS - 1) % AZIMUTH_BUCKETS] = true;
+    marked[b] = true;
+    marked[(b + 1) % AZIMUTH_BUCKETS] = true;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn kitti() -> Projection {
+        Projection::new(&Sensor {
+            beams: 64,
+            fov_up_deg: 3.0,
+            fov_down_deg: -25.0,
+            width: 2048,
+        })
+    }
+
+    #[test]
+    fn protocol_formula_at_known_directions() {
+        let p = kitti();
+        // Straight ahead at the horizon: u = W/2, v = (1 - 25/28) * 64 = 6.857 -> 6.
+        let (c, r) = p.cell(10.0, 0.0, 0.0);
+        assert_eq!((c / 2048, c % 2048), (6, 1024));
+        assert!((r - 10.0).abs() < 1e-12);
+        // Left (+y) is azimuth +90 deg: u = 0.5 * (1 - 0.5) * W = 512.
+        assert_eq!(p.cell(0.0, 5.0, 0.0).0 % 2048, 512);
+        // Far below the fov clamps to the last row.
+        assert_eq!(p.cell(1.0, 0.0, -10.0).0 / 2048, 63);
+    }
+
+    #[test]
+    fn reprojection_lands_in_its_own_cell() {
+        let p = kitti();
+        for cell in [
+            0,
+            77,
+            2047,
+            6 * 2048 + 1024,
+            63 * 2048 + 5,
+            40 * 2048 + 1999,
+        ] {
+            let q = p.reproject(cell, 12.5);
+            assert_eq!(p.cell(q[0], q[1], q[2]).0, cell);
+        }
+    }
+
+    #[test]
+    fn pseudo_angle_is_monotone_in_azimuth() {
+        let mut prev = -1.0;
+        for k in 0..3600 {
+            let a = -std::f64::consts::PI + k as f64 * std::f64::consts::TAU / 3600.0 + 1e-9;
+            let pa = pseudo_angle(a.cos(), a.sin());
+            assert!(pa > prev, "at {a}");
+            prev = pa;
+        }
+    }
+}

@@ -1,0 +1,306 @@
+//! One scan through the protocol: sample, place, project, occlude, shade, label.
+
+use std::cell::RefCell;
+
+use rand_chacha::ChaCha8Rng;
+
+use crate::error::Result;
+use crate::io::{Label, Point};
+use crate::manifest::{ClassTable, LabelTable, PlacementRules, SplitRules};
+
+use super::label::{assemble, ObjectPoints};
+use super::models::{MeshCache, PreparedMesh};
+use super::occlude::ObjectLayer;
+use super::place::{fit_ground, free_space, Footprint, GroundPlane, Pose, Rejection, SurfaceGrid};
+use super::project::{AzimuthIndex, Projection};
+use super::record::{FailureRecord, ObjectRecord, PoseRecord};
+use super::sample::{draw_objects, place_vertices, sample_surface, ObjectDraw, SurfaceSample};
+use super::shade::{object_intensity, ScanIntensity};
+
+/// Everything a scan needs that is the same for the whole run.
+pub struct Context<'a> {
+    pub split: &'a SplitRules,
+    pub rules: &'a PlacementRules,
+    pub labels: &'a LabelTable,
+    pub classes: &'a ClassTable,
+    pub models: &'a MeshCache,
+    pub projection: Projection,
+    pub anomaly_label: u16,
+}
+
+pub struct GeneratedScan {
+    pub points: Vec<Point>,
+    pub labels: Vec<Label>,
+    pub objects: Vec<ObjectRecord>,
+    pub failures: Vec<FailureRecord>,
+}
+
+/// An object that found its place, before shading.
+struct Placement {
+    draw: ObjectDraw,
+    mesh: std::sync::Arc<PreparedMesh>,
+    pose: Pose,
+    footprint: Footprint,
+    ground: GroundPlane,
+    attempts: usize,
+}
+
+thread_local! {
+    /// The object layer is large (H x W cells); each thread keeps one and resets what it used.
+    static LAYER: RefCell<Option<ObjectLayer>> = const { RefCell::new(None) };
+}
+
+/// Insert anomalies into one base scan. The body is the protocol, stage by stage.
+pub fn generate_scan(
+    ctx: &Context,
+    points: &[Point],
+    labels: &[Label],
+    rng: &mut ChaCha8Rng,
+) -> Result<GeneratedScan> {
+    // sample: does this scan get objects, and which?
+    let draws = draw_objects(ctx.split, ctx.classes, ctx.models, rng);
+    if draws.is_empty() {
+        return Ok(GeneratedScan {
+            points: points.to_vec(),
+            labels: labels.to_vec(),
+            objects: vec![],
+            failures: vec![],
+        });
+    }
+    LAYER.with(|cell| {
+        let mut slot = cell.borrow_mut();
+        if !slot.as_ref().is_some_and(|l| l.fits(&ctx.projection)) {
+            *slot = Some(ObjectLayer::new(ctx.projection));
+        }
+        let layer = slot.as_mut().unwrap();
+        layer.reset();
+        insert(ctx, points, labels, draws, layer, rng)
+    })
+}
+
+fn insert(
+    ctx: &Context,
+    points: &[Point],
+    labels: &[Label],
+    draws: Vec<ObjectDraw>,
+    layer: &mut ObjectLayer,
+    rng: &mut ChaCha8Rng,
+) -> Result<GeneratedScan> {
+    let grid = SurfaceGrid::build(points, labels, &ctx.split.surfaces, ctx.labels, ctx.rules);
+    let azimuth = AzimuthIndex::build(points);
+
+    // place + project + occlude, one object after the other.
+    let mut placements: Vec<Placement> = Vec::new();
+    let mut failures = Vec::new();
+    let mut scratch = Scratch::default();
+    for draw in draws {
+        let mesh = ctx.models.get(&draw.class, draw.model)?;
+        match place_object(
+            ctx,
+            &draw,
+            &mesh,
+            points,
+            &grid,
+            &azimuth,
+            layer,
+            &placements,
+            &mut scratch,
+            rng,
+        ) {
+            Ok((pose, footprint, ground, attempts)) => placements.push(Placement {
+                draw,
+                mesh,
+                pose,
+                footprint,
+                ground,
+                attempts,
+            }),
+            Err(reason) => failures.push(FailureRecord {
+                class: draw.class.clone(),
+                model: mesh.rel_path.clone(),
+                reason: serde_json::to_value(reason)
+                    .unwrap()
+                    .as_str()
+                    .unwrap_or("unknown")
+                    .to_string(),
+                attempts: ctx.rules.attempts,
+            }),
+        }
+    }
+
+    // occlude: scan points in object-won cells are behind an object.
+    let mut removed = vec![false; points.len()];
+    let removed_per_object = layer.removed_scan_points(points, &azimuth, &mut removed);
+
+    // re-project one point per won cell, and shade it.
+    let scan_intensity = ScanIntensity::of(points);
+    let mut objects = Vec::with_capacity(placements.len());
+    for (k, pl) in placements.iter().enumerate() {
+        let proj = layer.projection();
+        let (mut xyz, mut beams, mut normals) = (Vec::new(), Vec::new(), Vec::new());
+        for (cell, range, normal) in layer.final_cells(k) {
+            let p = proj.reproject(cell, range);
+            if p[0].hypot(p[1]) > ctx.rules.radius_m {
+                continue; // keep the whole object inside the radius, to the last point
+            }
+            xyz.push([p[0] as f32, p[1] as f32, p[2] as f32]);
+            beams.push(([p[0] / range, p[1] / range, p[2] / range], range));
+            normals.push(normal);
+        }
+        let class = ctx
+            .classes
+            .get(&pl.draw.class)
+            .expect("drawn from the table");
+        let mut intensity = Vec::new();
+        object_intensity(
+            class.rho,
+            ctx.classes.rho_mean,
+            ctx.classes.noise_sigma_fraction,
+            &scan_intensity,
+            &beams,
+            &normals,
+            rng,
+            &mut intensity,
+        );
+        objects.push(ObjectPoints { xyz, intensity });
+    }
+
+    // label: surviving scan points, then the objects with fresh instance ids.
+    let (out_points, out_labels, instances) =
+        assemble(points, labels, &removed, &objects, ctx.anomaly_label)?;
+    let records = placements
+        .iter()
+        .zip(&objects)
+        .zip(instances)
+        .zip(removed_per_object)
+        .map(|(((pl, obj), instance), removed)| ObjectRecord {
+            class: pl.draw.class.clone(),
+            model: pl.mesh.rel_path.clone(),
+            model_sha256: pl.mesh.sha256.clone(),
+            instance,
+            pose: PoseRecord {
+                x: pl.pose.x,
+                y: pl.pose.y,
+                z: pl.pose.z,
+                yaw: pl.pose.yaw,
+            },
+            size_m: pl.draw.size_m,
+            scale: pl.pose.scale,
+            half_extent_m: [pl.footprint.hx, pl.footprint.hy],
+            height_m: pl.footprint.height,
+            ground: [pl.ground.a, pl.ground.b, pl.ground.c],
+            points: obj.xyz.len(),
+            removed_scan_points: removed,
+            attempts: pl.attempts,
+        })
+        .collect();
+    Ok(GeneratedScan {
+        points: out_points,
+        labels: out_labels,
+        objects: records,
+        failures,
+    })
+}
+
+#[derive(Default)]
+struct Scratch {
+    placed: Vec<[f64; 3]>,
+    samples: Vec<SurfaceSample>,
+}
+
+/// Up to `attempts` proposals; the first that passes every check is committed to the layer.
+#[allow(clippy::too_many_arguments)]
+fn place_object(
+    ctx: &Context,
+    draw: &ObjectDraw,
+    mesh: &PreparedMesh,
+    points: &[Point],
+    grid: &SurfaceGrid,
+    azimuth: &AzimuthIndex,
+    layer: &mut ObjectLayer,
+    placed_so_far: &[Placement],
+    scratch: &mut Scratch,
+    rng: &mut ChaCha8Rng,
+) -> Result<(Pose, Footprint, GroundPlane, usize), Rejection> {
+    let rules = ctx.rules;
+    let scale = draw.size_m / mesh.max_extent;
+    let (lo, hi) = mesh.mesh.bounds();
+    let (hx, hy, height) = (
+        lo[0].abs().max(hi[0].abs()) * scale,
+        lo[1].abs().max(hi[1].abs()) * scale,
+        hi[2] * scale,
+    );
+    let mut last = Rejection::NoAllowedSurface;
+    for attempt in 1..=rules.attempts {
+        let Some((x, y)) = grid.propose(rng) else {
+            return Err(Rejection::NoAllowedSurface);
+        };
+        let footprint = Footprint {
+            cx: x,
+            cy: y,
+            yaw: draw.yaw,
+            hx,
+            hy,
+            height,
+        };
+        let check = (|| {
+            if footprint
+                .corners()
+                .iter()
+                .any(|c| c[0].hypot(c[1]) > rules.radius_m)
+            {
+                return Err(Rejection::OutsideRadius);
+            }
+            if placed_so_far
+                .iter()
+                .any(|p| p.footprint.overlaps(&footprint, rules.free_space_margin_m))
+            {
+                return Err(Rejection::OverlapsObject);
+            }
+            let ground = fit_ground(
+                grid,
+                points,
+                x,
+                y,
+                hx.hypot(hy) + rules.support_margin_m,
+                rules,
+            )?;
+            free_space(grid, points, &footprint, &ground, rules)?;
+            let pose = Pose {
+                x,
+                y,
+                z: ground.height(x, y),
+                yaw: draw.yaw,
+                scale,
+            };
+            place_vertices(&mesh.mesh.vertices, &pose, &mut scratch.placed);
+            if scratch
+                .placed
+                .iter()
+                .any(|v| v[0].hypot(v[1]) > rules.radius_m)
+            {
+                return Err(Rejection::OutsideRadius);
+            }
+            sample_surface(
+                &scratch.placed,
+                &mesh.mesh.triangles,
+                layer.projection().cell_angle(),
+                &mut scratch.samples,
+            );
+            layer.try_add(
+                &scratch.samples,
+                &scratch.placed,
+                &mesh.mesh.triangles,
+                points,
+                azimuth,
+                rules.min_visible_points,
+            )?;
+            Ok((pose, ground))
+        })();
+        match check {
+            Ok((pose, ground)) => return Ok((pose, footprint, ground, attempt)),
+            Err(r) => last = r,
+        }
+    }
+    Err(last)
+}

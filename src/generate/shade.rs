@@ -1,0 +1,95 @@
+//! Stage "shade": Lambertian intensity of object points (PROTOCOL.md section 5).
+
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+/// Intensity statistics of the real scan the objects go into.
+#[derive(Debug, Clone, Copy)]
+pub struct ScanIntensity {
+    pub mean: f64,
+    pub min: f64,
+    pub max: f64,
+}
+
+impl ScanIntensity {
+    pub fn of(points: &[crate::io::Point]) -> Self {
+        let (mut sum, mut lo, mut hi) = (0.0f64, f64::INFINITY, f64::NEG_INFINITY);
+        for p in points {
+            let i = p[3] as f64;
+            sum += i;
+            lo = lo.min(i);
+            hi = hi.max(i);
+        }
+        ScanIntensity {
+            mean: sum / points.len().max(1) as f64,
+            min: lo,
+            max: hi,
+        }
+    }
+}
+
+/// i = ρ |⟨n, r̂⟩| / d², scaled so the object's mean is scan_mean · ρ / ρ̄, plus
+/// N(0, σ · scan_mean), clamped to the scan's own range (within [0, max]).
+/// `beam` holds (unit beam direction, range) per object point; `normals` the face normals.
+pub fn object_intensity(
+    rho: f64,
+    rho_mean: f64,
+    noise_fraction: f64,
+    scan: &ScanIntensity,
+    beams: &[([f64; 3], f64)],
+    normals: &[[f64; 3]],
+    rng: &mut ChaCha8Rng,
+    out: &mut Vec<f32>,
+) {
+    out.clear();
+    let raw: Vec<f64> = beams
+        .iter()
+        .zip(normals)
+        .map(|((d, r), n)| rho * (n[0] * d[0] + n[1] * d[1] + n[2] * d[2]).abs() / (r * r))
+        .collect();
+    let raw_mean = raw.iter().sum::<f64>() / raw.len().max(1) as f64;
+    let target = scan.mean * rho / rho_mean;
+    let gain = if raw_mean > 0.0 {
+        target / raw_mean
+    } else {
+        0.0
+    };
+    let noise =
+        Normal::new(0.0, (noise_fraction * scan.mean).max(0.0)).expect("sigma is finite and >= 0");
+    let (lo, hi) = (scan.min.max(0.0), scan.max.max(0.0));
+    for v in raw {
+        let base = if raw_mean > 0.0 { v * gain } else { target };
+        out.push((base + noise.sample(rng)).clamp(lo, hi) as f32);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn shade(rho: f64, beams: &[([f64; 3], f64)], normals: &[[f64; 3]]) -> Vec<f32> {
+        let scan = ScanIntensity {
+            mean: 0.3,
+            min: 0.0,
+            max: 0.99,
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut out = Vec::new();
+        object_intensity(rho, 0.4, 0.0, &scan, beams, normals, &mut rng, &mut out);
+        out
+    }
+
+    #[test]
+    fn brighter_material_brighter_mean_and_facing_beats_grazing() {
+        let beams = [([1.0, 0.0, 0.0], 10.0), ([1.0, 0.0, 0.0], 10.0)];
+        let normals = [[-1.0, 0.0, 0.0], [-0.1, 0.995, 0.0]];
+        let a = shade(0.6, &beams, &normals);
+        let b = shade(0.25, &beams, &normals);
+        let mean = |v: &[f32]| v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64;
+        assert!(mean(&a) > mean(&b));
+        assert!((mean(&b) - 0.3 * 0.25 / 0.4).abs() < 1e-6);
+        assert!(a[0] > a[1], "facing {} vs grazing {}", a[0], a[1]);
+        assert!(a.iter().all(|&v| (0.0..=0.99).contains(&v)));
+    }
+}

@@ -1,0 +1,341 @@
+//! Summaries of scans, label files, meshes and dataset folders (`lidar-ood inspect`).
+
+use std::collections::BTreeMap;
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+use crate::io::{read_labels, read_nuscenes_sweep, read_scan, Label, Point};
+use crate::layout;
+use crate::manifest::LabelTable;
+use crate::mesh::{load_mesh, Repairs};
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ClassCount {
+    pub id: u16,
+    pub name: Option<String>,
+    pub count: u64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ScanSummary {
+    pub path: PathBuf,
+    pub points: usize,
+    pub range_m: [f64; 2],
+    pub z_m: [f64; 2],
+    pub elevation_deg: [f64; 2],
+    pub intensity: [f64; 2],
+    /// Azimuth jumps above 180° in file order: about the ring count for raw Velodyne order.
+    pub azimuth_wraps: usize,
+    /// Distinct ring ids (nuScenes sweeps only).
+    pub rings: Option<usize>,
+    pub labels: Option<LabelSummary>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct LabelSummary {
+    pub path: PathBuf,
+    pub count: usize,
+    pub histogram: Vec<ClassCount>,
+    pub distinct_instances: usize,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct MeshSummary {
+    pub path: PathBuf,
+    pub file_vertices: usize,
+    pub file_faces: usize,
+    pub vertices: usize,
+    pub triangles: usize,
+    pub bbox_min: [f64; 3],
+    pub bbox_max: [f64; 3],
+    pub repairs: Repairs,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SequenceSummary {
+    pub sequence: String,
+    pub scans: usize,
+    pub missing_labels: usize,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct DatasetSummary {
+    pub path: PathBuf,
+    pub layout: crate::manifest::BaseLayout,
+    pub sequences: Vec<SequenceSummary>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Summary {
+    Scan(ScanSummary),
+    Labels(LabelSummary),
+    Mesh(MeshSummary),
+    Dataset(DatasetSummary),
+}
+
+/// Summarise whatever `path` is.
+pub fn inspect(path: &Path, table: &LabelTable) -> Result<Summary> {
+    if path.is_dir() {
+        return inspect_dataset(path).map(Summary::Dataset);
+    }
+    if !path.exists() {
+        return Err(Error::invalid(path, "no such file or folder"));
+    }
+    let name = path
+        .file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or_default();
+    if name.ends_with(".pcd.bin") {
+        let sweep = read_nuscenes_sweep(path)?;
+        let pts: Vec<Point> = sweep.iter().map(|p| [p[0], p[1], p[2], p[3]]).collect();
+        let mut s = summarize_points(path, &pts);
+        let mut rings: Vec<i64> = sweep.iter().map(|p| p[4] as i64).collect();
+        rings.sort_unstable();
+        rings.dedup();
+        s.rings = Some(rings.len());
+        return Ok(Summary::Scan(s));
+    }
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("bin") => {
+            let pts = read_scan(path)?;
+            let mut s = summarize_points(path, &pts);
+            let label_path = sibling_labels(path);
+            if let Some(lp) = label_path.filter(|p| p.exists()) {
+                let labels = read_labels(&lp)?;
+                if labels.len() != pts.len() {
+                    return Err(Error::invalid(
+                        &lp,
+                        format!(
+                            "{} labels but the scan {} has {} points",
+                            labels.len(),
+                            path.display(),
+                            pts.len()
+                        ),
+                    ));
+                }
+                s.labels = Some(summarize_labels(&lp, &labels, table));
+            }
+            Ok(Summary::Scan(s))
+        }
+        Some("label") => {
+            let labels = read_labels(path)?;
+            Ok(Summary::Labels(summarize_labels(path, &labels, table)))
+        }
+        Some("off") | Some("obj") => {
+            let m = load_mesh(path)?;
+            let (lo, hi) = m.mesh.bounds();
+            Ok(Summary::Mesh(MeshSummary {
+                path: path.to_path_buf(),
+                file_vertices: m.file_vertices,
+                file_faces: m.file_faces,
+                vertices: m.mesh.vertices.len(),
+                triangles: m.mesh.triangles.len(),
+                bbox_min: lo,
+                bbox_max: hi,
+                repairs: m.repairs,
+            }))
+        }
+        _ => Err(Error::invalid(
+            path,
+            "unknown file type (expected .bin, .pcd.bin, .label, .off, .obj or a folder)",
+        )),
+    }
+}
+
+/// `seq/velodyne/x.bin` -> `seq/labels/x.label`.
+pub fn sibling_labels(scan: &Path) -> Option<PathBuf> {
+    let dir = scan.parent()?;
+    let stem = scan.file_stem()?.to_str()?;
+    Some(dir.parent()?.join("labels").join(format!("{stem}.label")))
+}
+
+fn summarize_points(path: &Path, pts: &[Point]) -> ScanSummary {
+    let mut range = [f64::INFINITY, f64::NEG_INFINITY];
+    let mut z = range;
+    let mut elev = range;
+    let mut inten = range;
+    let mut wraps = 0;
+    let mut prev_az: Option<f64> = None;
+    let ext = |r: &mut [f64; 2], v: f64| {
+        r[0] = r[0].min(v);
+        r[1] = r[1].max(v);
+    };
+    for p in pts {
+        let (x, y, zz) = (p[0] as f64, p[1] as f64, p[2] as f64);
+        let r = (x * x + y * y + zz * zz).sqrt();
+        ext(&mut range, r);
+        ext(&mut z, zz);
+        ext(&mut inten, p[3] as f64);
+        if r > 3.0 {
+            ext(&mut elev, zz.atan2(x.hypot(y)).to_degrees());
+        }
+        let az = y.atan2(x).to_degrees();
+        if let Some(pa) = prev_az {
+            if (az - pa).abs() > 180.0 {
+                wraps += 1;
+            }
+        }
+        prev_az = Some(az);
+    }
+    ScanSummary {
+        path: path.to_path_buf(),
+        points: pts.len(),
+        range_m: range,
+        z_m: z,
+        elevation_deg: elev,
+        intensity: inten,
+        azimuth_wraps: wraps,
+        rings: None,
+        labels: None,
+    }
+}
+
+pub fn histogram(labels: &[Label]) -> BTreeMap<u16, u64> {
+    let mut h = BTreeMap::new();
+    for l in labels {
+        *h.entry(l.semantic()).or_insert(0u64) += 1;
+    }
+    h
+}
+
+fn summarize_labels(path: &Path, labels: &[Label], table: &LabelTable) -> LabelSummary {
+    let mut inst: Vec<u16> = labels
+        .iter()
+        .map(|l| l.instance())
+        .filter(|&i| i != 0)
+        .collect();
+    inst.sort_unstable();
+    inst.dedup();
+    LabelSummary {
+        path: path.to_path_buf(),
+        count: labels.len(),
+        histogram: histogram(labels)
+            .into_iter()
+            .map(|(id, count)| ClassCount {
+                id,
+                name: table.name(id).map(str::to_string),
+                count,
+            })
+            .collect(),
+        distinct_instances: inst.len(),
+    }
+}
+
+fn inspect_dataset(path: &Path) -> Result<DatasetSummary> {
+    let layout = layout::detect_layout(path);
+    let mut sequences = Vec::new();
+    for seq in layout::sequences_present(path, layout)? {
+        let scans = layout::scans_of_sequence(path, layout, &seq)?;
+        sequences.push(SequenceSummary {
+            missing_labels: scans.iter().filter(|s| !s.labels.exists()).count(),
+            scans: scans.len(),
+            sequence: seq,
+        });
+    }
+    Ok(DatasetSummary {
+        path: path.to_path_buf(),
+        layout,
+        sequences,
+    })
+}
+
+impl fmt::Display for Summary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Summary::Scan(s) => {
+                writeln!(f, "scan        {}", s.path.display())?;
+                writeln!(f, "points      {}", s.points)?;
+                writeln!(
+                    f,
+                    "range       {:.3} .. {:.3} m",
+                    s.range_m[0], s.range_m[1]
+                )?;
+                writeln!(f, "z           {:.3} .. {:.3} m", s.z_m[0], s.z_m[1])?;
+                writeln!(
+                    f,
+                    "elevation   {:.2} .. {:.2} deg (points beyond 3 m)",
+                    s.elevation_deg[0], s.elevation_deg[1]
+                )?;
+                writeln!(
+                    f,
+                    "intensity   {:.3} .. {:.3}",
+                    s.intensity[0], s.intensity[1]
+                )?;
+                writeln!(f, "az. wraps   {}", s.azimuth_wraps)?;
+                if let Some(r) = s.rings {
+                    writeln!(f, "rings       {r}")?;
+                }
+                if let Some(l) = &s.labels {
+                    write!(f, "{}", LabelsDisplay(l))?;
+                }
+                Ok(())
+            }
+            Summary::Labels(l) => write!(f, "{}", LabelsDisplay(l)),
+            Summary::Mesh(m) => {
+                writeln!(f, "mesh        {}", m.path.display())?;
+                writeln!(
+                    f,
+                    "file        {} vertices, {} faces",
+                    m.file_vertices, m.file_faces
+                )?;
+                writeln!(
+                    f,
+                    "clean       {} vertices, {} triangles",
+                    m.vertices, m.triangles
+                )?;
+                writeln!(f, "bbox        {:?} .. {:?}", m.bbox_min, m.bbox_max)?;
+                let r = &m.repairs;
+                writeln!(
+                    f,
+                    "repaired    fused header: {}, CRLF: {}, polygons split: {}, degenerate faces dropped: {}, unreferenced vertices removed: {}",
+                    r.fused_header, r.crlf_line_endings, r.polygons_triangulated, r.degenerate_faces_dropped, r.unreferenced_vertices_removed
+                )
+            }
+            Summary::Dataset(d) => {
+                writeln!(
+                    f,
+                    "dataset     {} ({:?} layout)",
+                    d.path.display(),
+                    d.layout
+                )?;
+                for s in &d.sequences {
+                    writeln!(
+                        f,
+                        "  {:<14} {:>6} scans, {} without labels",
+                        s.sequence, s.scans, s.missing_labels
+                    )?;
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
+struct LabelsDisplay<'a>(&'a LabelSummary);
+
+impl fmt::Display for LabelsDisplay<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let l = self.0;
+        writeln!(
+            f,
+            "labels      {} ({} labels, {} instances)",
+            l.path.display(),
+            l.count,
+            l.distinct_instances
+        )?;
+        for c in &l.histogram {
+            writeln!(
+                f,
+                "  {:>5} {:<22} {:>8}",
+                c.id,
+                c.name.as_deref().unwrap_or("?"),
+                c.count
+            )?;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,66 @@
+//! Atomic file output: write into a temporary file beside the target, then rename over it.
+//! A crash or an error part-way leaves the previous state (no file, or the old file) intact.
+
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+use crate::error::{Error, Result};
+
+/// Write a file atomically. `fill` streams the content; if it fails, nothing appears at `path`.
+pub fn write_atomic<F>(path: &Path, fill: F) -> Result<()>
+where
+    F: FnOnce(&mut dyn Write) -> std::io::Result<()>,
+{
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let tmp = tempfile::Builder::new()
+        .prefix(".lidar-ood-")
+        .suffix(".tmp")
+        .tempfile_in(dir)
+        .map_err(|e| Error::io(dir, e))?;
+    {
+        let mut w = BufWriter::with_capacity(1 << 16, tmp.as_file());
+        fill(&mut w).map_err(|e| Error::io(path, e))?;
+        w.flush().map_err(|e| Error::io(path, e))?;
+    }
+    tmp.persist(path).map_err(|e| Error::io(path, e.error))?;
+    Ok(())
+}
+
+pub fn write_atomic_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_atomic(path, |w| w.write_all(bytes))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn failed_fill_leaves_nothing_behind() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("scan.bin");
+        let err = write_atomic(&target, |w| {
+            w.write_all(&[0u8; 1000])?;
+            Err(std::io::Error::other("disk on fire"))
+        })
+        .unwrap_err();
+        assert!(err.to_string().contains("scan.bin"), "{err}");
+        assert!(!target.exists());
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0);
+    }
+
+    #[test]
+    fn failed_overwrite_keeps_old_content() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("a.label");
+        write_atomic_bytes(&target, b"old").unwrap();
+        let _ = write_atomic(&target, |w| {
+            w.write_all(b"new-but-partial")?;
+            Err(std::io::Error::other("interrupted"))
+        });
+        assert_eq!(std::fs::read(&target).unwrap(), b"old");
+    }
+}

@@ -1,0 +1,121 @@
+//! Base-dataset layouts (PROTOCOL.md section 1): where the scans and labels of a dataset live.
+
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::manifest::BaseLayout;
+
+/// One scan of a dataset, identified by (sequence, id).
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
+pub struct ScanRef {
+    pub sequence: String,
+    pub id: String,
+    pub scan: PathBuf,
+    pub labels: PathBuf,
+}
+
+impl ScanRef {
+    pub fn key(&self) -> String {
+        format!("{}/{}", self.sequence, self.id)
+    }
+}
+
+/// Folder holding the sequence (or scene) folders of a base dataset.
+fn sequences_root(base: &Path, layout: BaseLayout) -> PathBuf {
+    let seq = base.join("sequences");
+    match layout {
+        BaseLayout::SceneFolders if !seq.is_dir() => base.to_path_buf(),
+        _ => seq,
+    }
+}
+
+fn read_dir_sorted(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
+        out.push(e.map_err(|e| Error::io(dir, e))?.path());
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// The sequence folders present under `base`, sorted.
+pub fn sequences_present(base: &Path, layout: BaseLayout) -> Result<Vec<String>> {
+    let root = sequences_root(base, layout);
+    if !root.is_dir() {
+        return Err(Error::invalid(
+            &root,
+            "not a folder: expected the dataset's sequence folders here",
+        ));
+    }
+    Ok(read_dir_sorted(&root)?
+        .into_iter()
+        .filter(|p| p.join("velodyne").is_dir())
+        .filter_map(|p| p.file_name().and_then(|n| n.to_str()).map(str::to_string))
+        .collect())
+}
+
+/// Scans of one sequence in sorted id order.
+pub fn scans_of_sequence(base: &Path, layout: BaseLayout, sequence: &str) -> Result<Vec<ScanRef>> {
+    let seq_dir = sequences_root(base, layout).join(sequence);
+    let velodyne = seq_dir.join("velodyne");
+    if !velodyne.is_dir() {
+        return Err(Error::invalid(
+            &velodyne,
+            format!("sequence {sequence} has no velodyne folder"),
+        ));
+    }
+    let mut out = Vec::new();
+    for p in read_dir_sorted(&velodyne)? {
+        if p.extension().and_then(|e| e.to_str()) != Some("bin") {
+            continue;
+        }
+        let id = p
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or_default()
+            .to_string();
+        out.push(ScanRef {
+            sequence: sequence.to_string(),
+            labels: seq_dir.join("labels").join(format!("{id}.label")),
+            id,
+            scan: p,
+        });
+    }
+    Ok(out)
+}
+
+/// All scans of the listed sequences (each must exist), or of every sequence present.
+pub fn list_scans(
+    base: &Path,
+    layout: BaseLayout,
+    sequences: Option<&[String]>,
+) -> Result<Vec<ScanRef>> {
+    let seqs = match sequences {
+        Some(s) => s.to_vec(),
+        None => sequences_present(base, layout)?,
+    };
+    let mut out = Vec::new();
+    for s in &seqs {
+        out.extend(scans_of_sequence(base, layout, s)?);
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// Guess the layout of a folder: a POSS `tag` folder, scene-named folders, or SemanticKITTI.
+pub fn detect_layout(base: &Path) -> BaseLayout {
+    let root = base.join("sequences");
+    let dirs = read_dir_sorted(if root.is_dir() { &root } else { base }).unwrap_or_default();
+    if dirs.iter().any(|d| d.join("tag").is_dir()) {
+        BaseLayout::Semanticposs
+    } else if !root.is_dir()
+        || dirs.iter().any(|d| {
+            d.file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with("scene-"))
+        })
+    {
+        BaseLayout::SceneFolders
+    } else {
+        BaseLayout::Semantickitti
+    }
+}

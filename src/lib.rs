@@ -1,0 +1,14 @@
+//! lidar-ood: regenerate, score and visualize 3D LiDAR anomaly segmentation benchmarks.
+//!
+//! The protocol is `PROTOCOL.md` of the project; dataset differences live in `manifests/`.
+
+pub mod error;
+pub mod generate;
+pub mod inspect;
+pub mod io;
+pub mod layout;
+pub mod manifest;
+pub mod mesh;
+pub mod modelnet;
+
+pub use error::{Error, Result};

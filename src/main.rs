@@ -1,0 +1,29 @@
+use clap::{Parser, Subcommand};
+
+mod cmd;
+
+/// Regenerate, score and visualize 3D LiDAR anomaly segmentation benchmarks.
+#[derive(Parser)]
+#[command(name = "lidar-ood", version)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    Inspect(cmd::inspect::Args),
+    Generate(cmd::generate::Args),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Inspect(a) => cmd::inspect::run(a),
+        Command::Generate(a) => cmd::generate::run(a),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
