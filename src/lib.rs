@@ -2,6 +2,7 @@
 //!
 //! The protocol is `PROTOCOL.md` of the project; dataset differences live in `manifests/`.
 
+pub mod baselines;
 pub mod error;
 pub mod generate;
 pub mod inspect;
@@ -10,5 +11,7 @@ pub mod layout;
 pub mod manifest;
 pub mod mesh;
 pub mod modelnet;
+pub mod score;
+pub mod synth;
 
 pub use error::{Error, Result};

@@ -14,6 +14,8 @@ struct Cli {
 enum Command {
     Inspect(cmd::inspect::Args),
     Generate(cmd::generate::Args),
+    Score(cmd::score::Args),
+    Demo(cmd::demo::Args),
 }
 
 fn main() {
@@ -21,6 +23,8 @@ fn main() {
     let result = match cli.command {
         Command::Inspect(a) => cmd::inspect::run(a),
         Command::Generate(a) => cmd::generate::run(a),
+        Command::Score(a) => cmd::score::run(a),
+        Command::Demo(a) => cmd::demo::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e}");

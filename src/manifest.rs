@@ -285,6 +285,8 @@ pub struct Manifest {
     pub sha256: String,
     /// The manifest text as read.
     pub text: String,
+    /// The label table text (recorded in dataset.json so scoring knows the learning map).
+    pub label_text: String,
 }
 
 impl Manifest {
@@ -359,6 +361,7 @@ impl Manifest {
             origin: origin.display().to_string(),
             sha256: hex(&h.finalize()),
             text: text.to_string(),
+            label_text: label_text.clone(),
         };
         m.validate().map_err(|msg| Error::invalid(origin, msg))?;
         Ok(m)

@@ -278,6 +278,7 @@ struct DatasetJson<'a> {
     sequences: Vec<String>,
     manifest_sha256: &'a str,
     manifest: &'a str,
+    label_table: &'a str,
     statistics: Statistics,
 }
 
@@ -320,6 +321,7 @@ fn finalize(opts: &Options, seed: u64, records: &[ScanRecord]) -> Result<()> {
         sequences,
         manifest_sha256: &m.sha256,
         manifest: &m.text,
+        label_table: &m.label_text,
         statistics: Statistics {
             scans: records.len(),
             scans_with_objects: records.iter().filter(|r| !r.objects.is_empty()).count(),

@@ -1,0 +1,77 @@
+use std::path::PathBuf;
+
+use lidar_ood::baselines::{write_predictions, Baseline};
+use lidar_ood::generate::{self, Options};
+use lidar_ood::manifest::Manifest;
+use lidar_ood::score::predictions::Method;
+use lidar_ood::score::{score, Dataset, Protocol};
+use lidar_ood::synth::{meshes::write_modelnet_tree, write_base_dataset, SensorProfile};
+
+/// The whole benchmark on built-in synthetic data: base scans, meshes, both splits, two
+/// baseline methods scored, statistics and metrics printed.
+#[derive(clap::Args)]
+pub struct Args {
+    #[arg(long, default_value = "lidar-ood-demo")]
+    out: PathBuf,
+    /// Synthetic base scans to make.
+    #[arg(long, default_value_t = 50)]
+    scans: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+pub fn run(args: Args) -> lidar_ood::Result<()> {
+    let t0 = std::time::Instant::now();
+    let manifest = Manifest::load("semantickitti-ood")?;
+    let profile = SensorProfile::builtin("semantickitti")?;
+    let base = args.out.join("base");
+    let modelnet = args.out.join("modelnet");
+    println!(
+        "making {} synthetic KITTI-like scans and a 29-class mesh tree in {}",
+        args.scans,
+        args.out.display()
+    );
+    write_base_dataset(&base, &profile, args.scans, args.seed)?;
+    let classes: Vec<String> = manifest
+        .classes
+        .classes
+        .iter()
+        .map(|c| c.name.clone())
+        .collect();
+    write_modelnet_tree(&modelnet, &classes, 2)?;
+
+    for split in ["single", "multi"] {
+        let out = args.out.join(format!("semantickitti-ood-{split}"));
+        let opts = Options {
+            manifest: manifest.clone(),
+            split: split.into(),
+            base: base.clone(),
+            modelnet: modelnet.clone(),
+            out: out.clone(),
+            seed: None,
+            shard: None,
+            limit: None,
+            sequences: None,
+            on_scan: None,
+        };
+        let s = generate::run(&opts)?;
+        println!("\n== SemanticKITTI-OoD {split}: {} scans, {} objects ({:.2} per scan), {} failed, median {} points/object",
+            s.scans, s.objects, s.objects as f64 / s.scans as f64, s.failures, s.median_points_per_object.unwrap_or(0));
+        print!("{}", crate::cmd::stats_table(&out)?);
+        let mut methods = Vec::new();
+        for b in [Baseline::Random, Baseline::HeightAboveGround] {
+            let dir = args.out.join("predictions").join(split).join(b.name());
+            write_predictions(&out, &dir, b)?;
+            methods.push(Method::new(&dir, None)?);
+        }
+        let ds = Dataset::open(&out, None, manifest.labels.clone())?;
+        let report = score(&ds, &methods, Protocol::Stu)?;
+        print!("\n{}", crate::cmd::score::table(&report));
+    }
+    println!(
+        "\ndone in {:.1} s; outputs in {}",
+        t0.elapsed().as_secs_f64(),
+        args.out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,187 @@
+//! Point-level metrics exactly as scikit-learn computes them (`roc_curve` with its default
+//! `drop_intermediate=True`, `auc`, `average_precision_score`), on float32 scores as the STU
+//! script casts them. Positives and negatives are kept apart, so a point costs 4 bytes.
+
+use serde::Serialize;
+
+/// Scores of anomaly (positive) and inlier (negative) points.
+#[derive(Debug, Default, Clone)]
+pub struct Pool {
+    pub pos: Vec<f32>,
+    pub neg: Vec<f32>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PointMetrics {
+    /// All in percent, as the STU script reports them.
+    pub auroc: Option<f64>,
+    pub fpr95: Option<f64>,
+    pub ap: Option<f64>,
+    /// Score at the FPR@95 operating point.
+    pub threshold: Option<f64>,
+    pub positives: u64,
+    pub negatives: u64,
+}
+
+/// Sort descending (−0 and +0 are the same score, as for numpy).
+pub fn sort_desc(v: &mut [f32]) {
+    use rayon::slice::ParallelSliceMut;
+    v.par_sort_unstable_by(|a, b| b.partial_cmp(a).expect("scores are finite"));
+}
+
+/// Neumaier-compensated sum, so the result does not depend on how many terms there are.
+#[derive(Default)]
+struct Sum {
+    s: f64,
+    c: f64,
+}
+
+impl Sum {
+    fn add(&mut self, x: f64) {
+        let t = self.s + x;
+        if self.s.abs() >= x.abs() {
+            self.c += (self.s - t) + x;
+        } else {
+            self.c += (x - t) + self.s;
+        }
+        self.s = t;
+    }
+    fn value(&self) -> f64 {
+        self.s + self.c
+    }
+}
+
+/// (fps, tps, threshold) at every distinct threshold, descending: sklearn's `_binary_clf_curve`.
+/// `pos` and `neg` must be sorted descending.
+pub fn clf_curve(pos: &[f32], neg: &[f32], mut emit: impl FnMut(u64, u64, f32)) {
+    let (mut i, mut j) = (0usize, 0usize);
+    while i < pos.len() || j < neg.len() {
+        let t = match (pos.get(i), neg.get(j)) {
+            (Some(&a), Some(&b)) => a.max(b),
+            (Some(&a), None) => a,
+            (None, Some(&b)) => b,
+            (None, None) => unreachable!(),
+        };
+        while i < pos.len() && pos[i] == t {
+            i += 1;
+        }
+        while j < neg.len() && neg[j] == t {
+            j += 1;
+        }
+        emit(j as u64, i as u64, t);
+    }
+}
+
+/// AUROC, FPR@95 (first ROC point with TPR > 0.95), its threshold, and AP.
+pub fn point_metrics(pos: &[f32], neg: &[f32]) -> PointMetrics {
+    let (np, nn) = (pos.len() as u64, neg.len() as u64);
+    let mut m = PointMetrics {
+        auroc: None,
+        fpr95: None,
+        ap: None,
+        threshold: None,
+        positives: np,
+        negatives: nn,
+    };
+    if np == 0 {
+        return m;
+    }
+    // AP = Σ (R_k − R_{k−1}) P_k over all distinct thresholds.
+    let mut ap = Sum::default();
+    let mut prev_tp = 0u64;
+    // ROC with drop_intermediate: a point is dropped when both fps and tps have zero second
+    // difference around it; we keep a window of three points.
+    let mut roc: Vec<(u64, u64, f32)> = Vec::new();
+    clf_curve(pos, neg, |fp, tp, t| {
+        if tp > prev_tp {
+            ap.add((tp - prev_tp) as f64 / np as f64 * (tp as f64 / (tp + fp) as f64));
+            prev_tp = tp;
+        }
+        roc.push((fp, tp, t));
+    });
+    m.ap = Some(100.0 * ap.value());
+    if nn == 0 {
+        return m; // sklearn: FPR undefined without negatives
+    }
+    let kept = drop_intermediate(&roc);
+    // Prepend (0, 0, +inf) as roc_curve does.
+    let mut auc = Sum::default();
+    let (mut pf, mut pt) = (0.0f64, 0.0f64);
+    for &(fp, tp, t) in &kept {
+        let (f, r) = (fp as f64 / nn as f64, tp as f64 / np as f64);
+        auc.add((f - pf) * (r + pt) / 2.0);
+        if m.fpr95.is_none() && r > 0.95 {
+            m.fpr95 = Some(100.0 * f);
+            m.threshold = Some(t as f64);
+        }
+        pf = f;
+        pt = r;
+    }
+    m.auroc = Some(100.0 * auc.value());
+    m
+}
+
+fn drop_intermediate(curve: &[(u64, u64, f32)]) -> Vec<(u64, u64, f32)> {
+    if curve.len() <= 2 {
+        return curve.to_vec();
+    }
+    let mut out = Vec::with_capacity(curve.len());
+    out.push(curve[0]);
+    for w in curve.windows(3) {
+        let d2 = |a: u64, b: u64, c: u64| (c as i128) - 2 * (b as i128) + (a as i128);
+        if d2(w[0].0, w[1].0, w[2].0) != 0 || d2(w[0].1, w[1].1, w[2].1) != 0 {
+            out.push(w[1]);
+        }
+    }
+    out.push(*curve.last().unwrap());
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn metrics(scores: &[f32], labels: &[u8]) -> PointMetrics {
+        let mut pos: Vec<f32> = scores
+            .iter()
+            .zip(labels)
+            .filter(|(_, l)| **l == 1)
+            .map(|(s, _)| *s)
+            .collect();
+        let mut neg: Vec<f32> = scores
+            .iter()
+            .zip(labels)
+            .filter(|(_, l)| **l == 0)
+            .map(|(s, _)| *s)
+            .collect();
+        sort_desc(&mut pos);
+        sort_desc(&mut neg);
+        point_metrics(&pos, &neg)
+    }
+
+    #[test]
+    fn hand_computed_small_case() {
+        // sklearn: roc_auc 0.75, AP 0.8333..., for the classic example.
+        let m = metrics(&[0.1, 0.4, 0.35, 0.8], &[0, 0, 1, 1]);
+        assert!((m.auroc.unwrap() - 75.0).abs() < 1e-12);
+        assert!((m.ap.unwrap() - 100.0 * (0.5 * 1.0 + 0.5 * (2.0 / 3.0))).abs() < 1e-12);
+        // TPR > 0.95 first at the point (fpr 0.5, tpr 1.0), threshold 0.35.
+        assert_eq!(m.fpr95, Some(50.0));
+        assert_eq!(m.threshold, Some(0.35f32 as f64));
+    }
+
+    #[test]
+    fn all_equal_scores_are_chance() {
+        let m = metrics(&[0.5; 6], &[1, 0, 1, 0, 0, 0]);
+        assert!((m.auroc.unwrap() - 50.0).abs() < 1e-12);
+        assert!((m.ap.unwrap() - 100.0 / 3.0).abs() < 1e-12);
+        assert_eq!(m.fpr95, Some(100.0));
+    }
+
+    #[test]
+    fn negative_zero_ties_with_zero() {
+        let a = metrics(&[0.0, -0.0, 1.0], &[1, 0, 1]);
+        let b = metrics(&[0.0, 0.0, 1.0], &[1, 0, 1]);
+        assert_eq!(a, b);
+    }
+}

@@ -1,0 +1,335 @@
+//! `lidar-ood score`: STU-compatible point-level, range-binned, object-level and semantic
+//! metrics for one or more methods (PROTOCOL.md section 8).
+
+pub mod curve;
+pub mod miou;
+pub mod object;
+pub mod predictions;
+
+use std::path::{Path, PathBuf};
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+use crate::io::{read_labeled_scan, read_labels, Label, Point};
+use crate::layout::{list_scans, ScanRef};
+use crate::manifest::{BaseLayout, LabelTable};
+
+use curve::{point_metrics, sort_desc, PointMetrics, Pool};
+use miou::{Confusion, SemanticMetrics};
+use object::{match_scan, object_metrics, ObjectCounts, ObjectMetrics};
+use predictions::{read_scores, Method};
+
+pub const MIN_RANGE_M: f32 = 2.5;
+pub const MAX_RANGE_M: f32 = 50.0;
+/// A scan is scored only with at least this many anomaly points (STU), and instances under
+/// it are not counted as FN/FP.
+pub const MIN_POINTS: u64 = 5;
+pub const RANGE_BINS: [(f32, f32); 5] = [
+    (2.5, 10.0),
+    (10.0, 20.0),
+    (20.0, 30.0),
+    (30.0, 40.0),
+    (40.0, 50.0),
+];
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Protocol {
+    /// Skip scans with fewer than 5 anomaly points in range (the STU script).
+    Stu,
+    /// Score every scan.
+    AllScans,
+}
+
+/// The dataset side of scoring.
+pub struct Dataset {
+    pub root: PathBuf,
+    pub anomaly_label: u16,
+    pub scans: Vec<ScanRef>,
+    pub labels: LabelTable,
+}
+
+impl Dataset {
+    /// A generated OoD folder (anomaly label and sequences from its `dataset.json`), or any
+    /// SemanticKITTI-layout folder with an explicit anomaly label.
+    /// `labels` is used unless the dataset records its own label table.
+    pub fn open(root: &Path, anomaly_label: Option<u16>, mut labels: LabelTable) -> Result<Self> {
+        let meta = root.join("dataset.json");
+        let (label, sequences) = if meta.exists() {
+            let text = std::fs::read_to_string(&meta).map_err(|e| Error::io(&meta, e))?;
+            let v: serde_json::Value =
+                serde_json::from_str(&text).map_err(|e| Error::invalid(&meta, e.to_string()))?;
+            if let Some(t) = v["label_table"].as_str() {
+                labels = toml::from_str(t)
+                    .map_err(|e| Error::invalid(&meta, format!("label_table: {e}")))?;
+            }
+            let l = v["anomaly_label"]
+                .as_u64()
+                .ok_or_else(|| Error::invalid(&meta, "no anomaly_label"))?
+                as u16;
+            let seqs: Option<Vec<String>> = v["sequences"].as_array().map(|a| {
+                a.iter()
+                    .filter_map(|s| s.as_str().map(str::to_string))
+                    .collect()
+            });
+            (anomaly_label.unwrap_or(l), seqs)
+        } else {
+            let l = anomaly_label.ok_or_else(|| {
+                Error::invalid(
+                    root,
+                    "no dataset.json here: pass --anomaly-label (2 for STU and SemanticKITTI-OoD)",
+                )
+            })?;
+            (l, None)
+        };
+        let scans = list_scans(root, BaseLayout::Semantickitti, sequences.as_deref())?;
+        if scans.is_empty() {
+            return Err(Error::invalid(root, "dataset has no scans"));
+        }
+        Ok(Dataset {
+            root: root.to_path_buf(),
+            anomaly_label: label,
+            scans,
+            labels,
+        })
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct RangeBin {
+    pub range_m: [f32; 2],
+    /// null where the bin holds no anomaly point.
+    pub ap: Option<f64>,
+    pub positives: u64,
+    pub negatives: u64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct MethodResult {
+    pub name: String,
+    pub path: PathBuf,
+    #[serde(flatten)]
+    pub point: PointMetrics,
+    pub range_ap: Vec<RangeBin>,
+    pub object: Option<ObjectMetrics>,
+    pub semantic: Option<SemanticMetrics>,
+    pub scans_scored: usize,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub dataset: PathBuf,
+    pub anomaly_label: u16,
+    pub protocol: Protocol,
+    pub scans: usize,
+    pub methods: Vec<MethodResult>,
+}
+
+/// What one scan contributes to one method.
+struct Partial {
+    bins: Vec<Pool>,
+    objects: Option<ObjectCounts>,
+    confusion: Option<Confusion>,
+    scored: bool,
+}
+
+/// Score every method on the dataset in one streaming pass over the scans.
+pub fn score(ds: &Dataset, methods: &[Method], protocol: Protocol) -> Result<Report> {
+    if methods.is_empty() {
+        return Err(Error::usage("no --predictions given"));
+    }
+    for m in methods {
+        m.check_files(&ds.scans)?;
+    }
+    let n_learning = ds.labels.learning_classes.len();
+    let partials: Vec<Vec<Partial>> = ds
+        .scans
+        .par_iter()
+        .map(|s| score_scan(ds, s, methods, protocol, n_learning))
+        .collect::<Result<_>>()?;
+
+    let mut results = Vec::new();
+    for (k, m) in methods.iter().enumerate() {
+        // Pool in scan order (object sums are then independent of scheduling).
+        let mut bins: Vec<Pool> = vec![Pool::default(); RANGE_BINS.len()];
+        let mut objects = m.instances.as_ref().map(|_| ObjectCounts::default());
+        let mut confusion = m.has_semantics.then(|| Confusion::new(n_learning));
+        let mut scored = 0;
+        for b in 0..RANGE_BINS.len() {
+            let (np, nn) = partials.iter().fold((0, 0), |(a, c), p| {
+                (a + p[k].bins[b].pos.len(), c + p[k].bins[b].neg.len())
+            });
+            bins[b].pos.reserve_exact(np);
+            bins[b].neg.reserve_exact(nn);
+        }
+        for p in &partials {
+            let p = &p[k];
+            scored += p.scored as usize;
+            for (dst, src) in bins.iter_mut().zip(&p.bins) {
+                dst.pos.extend_from_slice(&src.pos);
+                dst.neg.extend_from_slice(&src.neg);
+            }
+            if let (Some(o), Some(po)) = (objects.as_mut(), &p.objects) {
+                o.merge(po);
+            }
+            if let (Some(c), Some(pc)) = (confusion.as_mut(), &p.confusion) {
+                c.merge(pc);
+            }
+        }
+        let mut range_ap = Vec::new();
+        for (b, pool) in bins.iter_mut().enumerate() {
+            sort_desc(&mut pool.pos);
+            sort_desc(&mut pool.neg);
+            let pm = point_metrics(&pool.pos, &pool.neg);
+            range_ap.push(RangeBin {
+                range_m: [RANGE_BINS[b].0, RANGE_BINS[b].1],
+                ap: pm.ap,
+                positives: pm.positives,
+                negatives: pm.negatives,
+            });
+        }
+        let point = pooled_metrics(bins);
+        results.push(MethodResult {
+            name: m.name.clone(),
+            path: m.root.clone(),
+            point,
+            range_ap,
+            object: objects.as_ref().map(object_metrics),
+            semantic: confusion.map(|c| c.metrics(&ds.labels.learning_classes)),
+            scans_scored: scored,
+        });
+    }
+    drop(partials);
+    Ok(Report {
+        dataset: ds.root.clone(),
+        anomaly_label: ds.anomaly_label,
+        protocol,
+        scans: ds.scans.len(),
+        methods: results,
+    })
+}
+
+/// Merge the (sorted) bins into one pool, freeing each bin as it goes, and score it.
+fn pooled_metrics(bins: Vec<Pool>) -> PointMetrics {
+    let np = bins.iter().map(|b| b.pos.len()).sum();
+    let nn = bins.iter().map(|b| b.neg.len()).sum();
+    let mut all = Pool {
+        pos: Vec::with_capacity(np),
+        neg: Vec::with_capacity(nn),
+    };
+    for b in bins {
+        all.pos.extend_from_slice(&b.pos);
+        all.neg.extend_from_slice(&b.neg);
+    }
+    // The stable sort merges the already sorted runs of the bins cheaply.
+    all.pos.sort_by(|a, b| b.partial_cmp(a).expect("finite"));
+    all.neg.sort_by(|a, b| b.partial_cmp(a).expect("finite"));
+    point_metrics(&all.pos, &all.neg)
+}
+
+/// ‖xyz‖ in float32 as numpy computes it for the STU script.
+#[inline]
+pub fn stu_range(p: &Point) -> f32 {
+    (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt()
+}
+
+fn score_scan(
+    ds: &Dataset,
+    s: &ScanRef,
+    methods: &[Method],
+    protocol: Protocol,
+    n_learning: usize,
+) -> Result<Vec<Partial>> {
+    let (points, labels) = read_labeled_scan(&s.scan, &s.labels)?;
+    // Evaluated points: labelled, 2.5 m <= range <= 50 m.
+    let ranges: Vec<f32> = points.iter().map(stu_range).collect();
+    let evaluated = |k: usize| {
+        labels[k].semantic() != 0 && ranges[k] >= MIN_RANGE_M && ranges[k] <= MAX_RANGE_M
+    };
+    let anomaly = |l: &Label| l.semantic() == ds.anomaly_label;
+    let n_anomaly = (0..points.len())
+        .filter(|&k| evaluated(k) && anomaly(&labels[k]))
+        .count() as u64;
+    let scored = protocol == Protocol::AllScans || n_anomaly >= MIN_POINTS;
+    let bin_of = |r: f32| {
+        RANGE_BINS
+            .iter()
+            .position(|&(lo, hi)| r >= lo && (r < hi || (hi == MAX_RANGE_M && r <= hi)))
+    };
+
+    let mut out = Vec::with_capacity(methods.len());
+    for m in methods {
+        let scores = read_scores(&m.score_path(s)?, points.len())?;
+        let mut bins: Vec<Pool> = vec![Pool::default(); RANGE_BINS.len()];
+        let mut objects = None;
+        if scored {
+            for k in 0..points.len() {
+                if !evaluated(k) {
+                    continue;
+                }
+                let b = bin_of(ranges[k]).expect("evaluated ranges fall in a bin");
+                if anomaly(&labels[k]) {
+                    bins[b].pos.push(scores[k]);
+                } else {
+                    bins[b].neg.push(scores[k]);
+                }
+            }
+        }
+        if let Some(p) = m.instance_path(s) {
+            let pred = read_labels(&p)?;
+            if pred.len() != points.len() {
+                return Err(Error::invalid(
+                    &p,
+                    format!(
+                        "{} instance labels but the scan has {} points",
+                        pred.len(),
+                        points.len()
+                    ),
+                ));
+            }
+            if scored {
+                let idx: Vec<usize> = (0..points.len()).filter(|&k| evaluated(k)).collect();
+                let ga: Vec<bool> = idx.iter().map(|&k| anomaly(&labels[k])).collect();
+                let gi: Vec<u16> = idx.iter().map(|&k| labels[k].instance()).collect();
+                let pa: Vec<bool> = idx.iter().map(|&k| pred[k].semantic() == 1).collect();
+                let pi: Vec<u16> = idx.iter().map(|&k| pred[k].instance()).collect();
+                objects = Some(match_scan(&ga, &gi, &pa, &pi, MIN_POINTS));
+            } else {
+                objects = Some(ObjectCounts::default());
+            }
+        }
+        let confusion = if m.has_semantics {
+            let p = m.semantic_path(s);
+            let pred = read_labels(&p)?;
+            if pred.len() != points.len() {
+                return Err(Error::invalid(
+                    &p,
+                    format!(
+                        "{} semantic predictions but the scan has {} points",
+                        pred.len(),
+                        points.len()
+                    ),
+                ));
+            }
+            let mut c = Confusion::new(n_learning);
+            for (pl, gl) in pred.iter().zip(&labels) {
+                c.add(
+                    ds.labels.learning(pl.semantic()),
+                    ds.labels.learning(gl.semantic()),
+                );
+            }
+            Some(c)
+        } else {
+            None
+        };
+        out.push(Partial {
+            bins,
+            objects,
+            confusion,
+            scored,
+        });
+    }
+    Ok(out)
+}

@@ -1,0 +1,207 @@
+//! Reading a method's predictions: `sequences/<seq>/scores/<id>.{txt,bin}` (one score per
+//! point), optional `sequences/<seq>/predictions/<id>.label` (semantics) and STU-layout
+//! instance predictions `<dir>/<seq>/<id>.label`.
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::layout::ScanRef;
+
+pub struct Method {
+    pub name: String,
+    pub root: PathBuf,
+    pub instances: Option<PathBuf>,
+    pub has_semantics: bool,
+}
+
+impl Method {
+    pub fn new(root: &Path, instances: Option<PathBuf>) -> Result<Self> {
+        if !root.is_dir() {
+            return Err(Error::invalid(root, "predictions folder does not exist"));
+        }
+        let name = root
+            .file_name()
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_else(|| root.display().to_string());
+        let seq = root.join("sequences");
+        let has_semantics = seq.is_dir()
+            && std::fs::read_dir(&seq)
+                .map_err(|e| Error::io(&seq, e))?
+                .flatten()
+                .any(|e| e.path().join("predictions").is_dir());
+        Ok(Method {
+            name,
+            root: root.to_path_buf(),
+            instances,
+            has_semantics,
+        })
+    }
+
+    pub fn score_path(&self, s: &ScanRef) -> Result<PathBuf> {
+        let dir = self.root.join("sequences").join(&s.sequence).join("scores");
+        let txt = dir.join(format!("{}.txt", s.id));
+        if txt.exists() {
+            return Ok(txt);
+        }
+        let bin = dir.join(format!("{}.bin", s.id));
+        if bin.exists() {
+            return Ok(bin);
+        }
+        Err(Error::invalid(
+            &txt,
+            format!(
+                "missing prediction: no scores for scan {} (.txt or .bin)",
+                s.key()
+            ),
+        ))
+    }
+
+    pub fn semantic_path(&self, s: &ScanRef) -> PathBuf {
+        self.root
+            .join("sequences")
+            .join(&s.sequence)
+            .join("predictions")
+            .join(format!("{}.label", s.id))
+    }
+
+    pub fn instance_path(&self, s: &ScanRef) -> Option<PathBuf> {
+        let dir = self.instances.as_ref()?;
+        let stu = dir.join(&s.sequence).join(format!("{}.label", s.id));
+        let kitti = dir
+            .join("sequences")
+            .join(&s.sequence)
+            .join(format!("{}.label", s.id));
+        Some(if !stu.exists() && kitti.exists() {
+            kitti
+        } else {
+            stu
+        })
+    }
+
+    /// Every scan has its files, and no file is left over (a mismatch means the predictions
+    /// belong to another dataset or split).
+    pub fn check_files(&self, scans: &[ScanRef]) -> Result<()> {
+        let seq_root = self.root.join("sequences");
+        if !seq_root.is_dir() {
+            return Err(Error::invalid(
+                &self.root,
+                "empty predictions folder: no sequences/<seq>/scores here",
+            ));
+        }
+        let wanted: BTreeSet<(String, String)> = scans
+            .iter()
+            .map(|s| (s.sequence.clone(), s.id.clone()))
+            .collect();
+        let mut found = 0usize;
+        for e in std::fs::read_dir(&seq_root).map_err(|e| Error::io(&seq_root, e))? {
+            let seq_dir = e.map_err(|e| Error::io(&seq_root, e))?.path();
+            let seq = seq_dir
+                .file_name()
+                .unwrap_or_default()
+                .to_string_lossy()
+                .to_string();
+            for sub in ["scores", "predictions"] {
+                let dir = seq_dir.join(sub);
+                if !dir.is_dir() {
+                    continue;
+                }
+                for f in std::fs::read_dir(&dir).map_err(|e| Error::io(&dir, e))? {
+                    let p = f.map_err(|e| Error::io(&dir, e))?.path();
+                    let id = p
+                        .file_stem()
+                        .unwrap_or_default()
+                        .to_string_lossy()
+                        .to_string();
+                    if !wanted.contains(&(seq.clone(), id)) {
+                        return Err(Error::invalid(
+                            &p,
+                            "extra prediction file: the dataset has no such scan",
+                        ));
+                    }
+                    found += (sub == "scores") as usize;
+                }
+            }
+        }
+        if found == 0 {
+            return Err(Error::invalid(
+                &self.root,
+                "empty predictions folder: no score files",
+            ));
+        }
+        for s in scans {
+            self.score_path(s)?;
+            if self.has_semantics && !self.semantic_path(s).exists() {
+                return Err(Error::invalid(
+                    self.semantic_path(s),
+                    format!("missing semantic prediction for scan {}", s.key()),
+                ));
+            }
+            if let Some(p) = self.instance_path(s) {
+                if !p.exists() {
+                    return Err(Error::invalid(
+                        &p,
+                        format!("missing instance prediction for scan {}", s.key()),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Scores of one scan as float32 (as the STU script casts them), checked against the point count.
+pub fn read_scores(path: &Path, points: usize) -> Result<Vec<f32>> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let scores = if path.extension().and_then(|e| e.to_str()) == Some("bin") {
+        if bytes.len() % 4 != 0 {
+            return Err(Error::invalid(
+                path,
+                format!(
+                    "size {} bytes is not a multiple of 4 (float32 scores)",
+                    bytes.len()
+                ),
+            ));
+        }
+        let v: Vec<f32> = bytes
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+            .collect();
+        if let Some(i) = v.iter().position(|s| !s.is_finite()) {
+            return Err(Error::invalid(
+                path,
+                format!("score {i} is {} (scores must be finite)", v[i]),
+            ));
+        }
+        v
+    } else {
+        let text =
+            std::str::from_utf8(&bytes).map_err(|_| Error::invalid(path, "not a text file"))?;
+        let mut v = Vec::with_capacity(points);
+        for (no, line) in text.lines().enumerate() {
+            let t = line.trim();
+            if t.is_empty() {
+                continue;
+            }
+            // Parse as float64 and round once to float32, as np.loadtxt(...).astype(np.float32).
+            let x: f64 = t.parse().map_err(|_| {
+                Error::invalid(path, format!("line {}: {t:?} is not a number", no + 1))
+            })?;
+            if !x.is_finite() {
+                return Err(Error::invalid(
+                    path,
+                    format!("line {}: score {t} is not finite", no + 1),
+                ));
+            }
+            v.push(x as f32);
+        }
+        v
+    };
+    if scores.len() != points {
+        return Err(Error::invalid(
+            path,
+            format!("{} scores but the scan has {} points", scores.len(), points),
+        ));
+    }
+    Ok(scores)
+}

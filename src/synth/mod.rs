@@ -1,0 +1,61 @@
+//! Built-in synthetic stand-ins for the base datasets and ModelNet40 (demo, tests, benchmarks).
+
+pub mod geometry;
+pub mod meshes;
+pub mod scene;
+pub mod sensor;
+
+use std::path::{Path, PathBuf};
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use sha2::{Digest, Sha256};
+
+use crate::error::Result;
+use crate::io::{write_labels, write_scan, Label, Point};
+use crate::manifest::BaseLayout;
+
+pub use sensor::SensorProfile;
+
+fn stream(seed: u64, what: &str, index: usize) -> ChaCha8Rng {
+    let mut h = Sha256::new();
+    h.update(b"lidar-ood/synth/v1");
+    h.update(seed.to_le_bytes());
+    h.update(what.as_bytes());
+    h.update((index as u64).to_le_bytes());
+    ChaCha8Rng::from_seed(h.finalize().into())
+}
+
+/// One synthetic scan (scene `index` of the seed), scanned with `profile`.
+pub fn synthetic_scan(
+    profile: &SensorProfile,
+    seed: u64,
+    index: usize,
+) -> Result<(Vec<Point>, Vec<Label>)> {
+    let mut rng = stream(seed, &profile.sequence, index);
+    let scene = scene::street(&mut rng, profile.mount_height_m);
+    sensor::scan(profile, &scene, &mut rng)
+}
+
+/// Write `scans` synthetic scans in the profile's on-disk layout under `root`.
+pub fn write_base_dataset(
+    root: &Path,
+    profile: &SensorProfile,
+    scans: usize,
+    seed: u64,
+) -> Result<PathBuf> {
+    let seq_dir = root.join("sequences").join(&profile.sequence);
+    (0..scans).into_par_iter().try_for_each(|i| {
+        let (points, labels) = synthetic_scan(profile, seed, i)?;
+        let id = format!("{i:06}");
+        write_scan(&seq_dir.join("velodyne").join(format!("{id}.bin")), &points)?;
+        write_labels(&seq_dir.join("labels").join(format!("{id}.label")), &labels)?;
+        if profile.layout == BaseLayout::Semanticposs {
+            // POSS ships per-scan tag files; ours are empty placeholders of the same name.
+            crate::io::write_atomic_bytes(&seq_dir.join("tag").join(format!("{id}.tag")), b"")?;
+        }
+        Ok(())
+    })?;
+    Ok(root.to_path_buf())
+}

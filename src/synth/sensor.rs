@@ -1,0 +1,157 @@
+//! Synthetic LiDAR sensors (profiles in `manifests/synthetic-sensors.toml`), scanning a scene
+//! by ray casting with parry3d.
+
+use std::collections::BTreeMap;
+
+use parry3d::math::{Isometry, Point as PPoint, Vector};
+use parry3d::query::{Ray, RayCast};
+use parry3d::shape::{FeatureId, TriMesh};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::Deserialize;
+
+use crate::error::{Error, Result};
+use crate::io::{Label, Point};
+use crate::manifest::BaseLayout;
+
+use super::scene::{Material, Scene};
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorProfile {
+    pub layout: BaseLayout,
+    pub sequence: String,
+    /// [first_deg, last_deg, beams], top to bottom.
+    pub elevation_blocks: Vec<(f64, f64, usize)>,
+    pub azimuth_steps: usize,
+    pub mount_height_m: f64,
+    pub max_range_m: f64,
+    pub range_noise_m: f64,
+    pub dropout: f64,
+    pub intensity_scale: f64,
+    pub labels: BTreeMap<String, u16>,
+}
+
+#[derive(Deserialize)]
+struct ProfilesFile {
+    sensor: BTreeMap<String, SensorProfile>,
+}
+
+impl SensorProfile {
+    /// A built-in profile: `semantickitti`, `semanticposs` or `nuscenes`.
+    pub fn builtin(name: &str) -> Result<Self> {
+        let text = include_str!("../../manifests/synthetic-sensors.toml");
+        let mut f: ProfilesFile = toml::from_str(text)
+            .map_err(|e| Error::invalid("manifests/synthetic-sensors.toml", e.to_string()))?;
+        let names: Vec<String> = f.sensor.keys().cloned().collect();
+        let p = f.sensor.remove(name).ok_or_else(|| {
+            Error::usage(format!(
+                "no synthetic sensor {name:?} (have: {})",
+                names.join(", ")
+            ))
+        })?;
+        for m in super::scene::MATERIALS {
+            if !p.labels.contains_key(m.key()) {
+                return Err(Error::invalid(
+                    "manifests/synthetic-sensors.toml",
+                    format!("sensor {name}: no label for {}", m.key()),
+                ));
+            }
+        }
+        Ok(p)
+    }
+
+    pub fn elevations_deg(&self) -> Vec<f64> {
+        let mut out = Vec::new();
+        for &(a, b, n) in &self.elevation_blocks {
+            for k in 0..n {
+                out.push(if n == 1 {
+                    a
+                } else {
+                    a + (b - a) * k as f64 / (n - 1) as f64
+                });
+            }
+        }
+        out
+    }
+
+    pub fn label_of(&self, m: Material) -> u16 {
+        self.labels[m.key()]
+    }
+}
+
+/// Scan the scene: one ray per beam and azimuth step, ring by ring (as raw Velodyne order).
+pub fn scan(
+    profile: &SensorProfile,
+    scene: &Scene,
+    rng: &mut ChaCha8Rng,
+) -> Result<(Vec<Point>, Vec<Label>)> {
+    let tris = scene.geometry.triangles();
+    let verts: Vec<PPoint<f32>> = scene
+        .geometry
+        .vertices
+        .iter()
+        .map(|v| PPoint::new(v[0] as f32, v[1] as f32, v[2] as f32))
+        .collect();
+    let indices: Vec<[u32; 3]> = tris.iter().map(|(t, _)| *t).collect();
+    // Per triangle: material and instance (faces split into triangles in order).
+    let mut tri_info = Vec::with_capacity(tris.len());
+    for (f, face) in scene.geometry.faces.iter().enumerate() {
+        for _ in 1..face.len() - 1 {
+            tri_info.push((scene.geometry.tags[f], scene.instances[f]));
+        }
+    }
+    let n_tri = indices.len() as u32;
+    let mesh = TriMesh::new(verts, indices)
+        .map_err(|e| Error::usage(format!("synthetic scene mesh: {e:?}")))?;
+    let noise = Normal::new(0.0, profile.range_noise_m).map_err(|e| Error::usage(e.to_string()))?;
+    let iso = Isometry::identity();
+    let origin = PPoint::new(0.0f32, 0.0, 0.0);
+    let mut points = Vec::new();
+    let mut labels = Vec::new();
+    let az0: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+    for el in profile.elevations_deg() {
+        let el = el.to_radians();
+        for k in 0..profile.azimuth_steps {
+            let az = az0 - std::f64::consts::TAU * k as f64 / profile.azimuth_steps as f64;
+            let dir = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
+            let ray = Ray::new(
+                origin,
+                Vector::new(dir[0] as f32, dir[1] as f32, dir[2] as f32),
+            );
+            let hit = mesh.cast_ray_and_get_normal(&iso, &ray, profile.max_range_m as f32, false);
+            let drop = rng.random::<f64>() < profile.dropout;
+            let n = noise.sample(rng);
+            let jitter: f64 = rng.random();
+            let Some(hit) = hit else { continue };
+            if drop {
+                continue;
+            }
+            let tri = match hit.feature {
+                FeatureId::Face(f) => f % n_tri,
+                _ => continue,
+            };
+            let (tag, inst) = tri_info[tri as usize];
+            let m = Material::from_tag(tag);
+            let r = hit.time_of_impact as f64 + n;
+            let cos = (hit.normal.x as f64 * dir[0]
+                + hit.normal.y as f64 * dir[1]
+                + hit.normal.z as f64 * dir[2])
+                .abs();
+            let i = (m.reflectivity()
+                * (0.35 + 0.65 * cos)
+                * (0.9 + 0.2 * jitter)
+                * (1.0 - r / (2.0 * profile.max_range_m)))
+                .clamp(0.0, 0.99);
+            points.push([
+                (r * dir[0]) as f32,
+                (r * dir[1]) as f32,
+                (r * dir[2]) as f32,
+                (i * profile.intensity_scale) as f32,
+            ]);
+            labels.push(Label::new(profile.label_of(m), inst));
+        }
+    }
+    Ok((points, labels))
+}
