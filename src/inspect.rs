@@ -291,8 +291,8 @@ impl fmt::Display for Summary {
                 let r = &m.repairs;
                 writeln!(
                     f,
-                    "repaired    fused header: {}, CRLF: {}, polygons split: {}, degenerate faces dropped: {}, unreferenced vertices removed: {}",
-                    r.fused_header, r.crlf_line_endings, r.polygons_triangulated, r.degenerate_faces_dropped, r.unreferenced_vertices_removed
+                    "repaired    fused header: {}, CRLF: {}, polygons split: {}, degenerate faces dropped: {}, unreferenced vertices: {} ({} removed with the dropped faces' corners)",
+                    r.fused_header, r.crlf_line_endings, r.polygons_triangulated, r.degenerate_faces_dropped, r.unreferenced_vertices, r.unreferenced_vertices_removed
                 )
             }
             Summary::Dataset(d) => {

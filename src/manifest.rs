@@ -376,7 +376,7 @@ impl Manifest {
                 s.beams, s.width
             ));
         }
-        if !(s.fov_up_deg > s.fov_down_deg) || s.fov_up_deg > 90.0 || s.fov_down_deg < -90.0 {
+        if s.fov_up_deg <= s.fov_down_deg || s.fov_up_deg > 90.0 || s.fov_down_deg < -90.0 {
             return Err(format!(
                 "sensor: fov up {} must exceed fov down {}",
                 s.fov_up_deg, s.fov_down_deg
@@ -386,7 +386,7 @@ impl Manifest {
             return Err("base.sequences is empty".into());
         }
         let p = &f.placement;
-        if !(p.radius_m > 0.0 && p.grid_cell_m > 0.0 && p.attempts > 0 && p.max_slope_deg > 0.0) {
+        if p.radius_m <= 0.0 || p.grid_cell_m <= 0.0 || p.attempts == 0 || p.max_slope_deg <= 0.0 {
             return Err(
                 "placement: radius, grid cell, attempts and max slope must be positive".into(),
             );
@@ -403,7 +403,7 @@ impl Manifest {
             }
             let total: f64 = sp.object_count_probs.iter().sum();
             if sp.object_count_probs.is_empty()
-                || sp.object_count_probs.iter().any(|p| !(*p >= 0.0))
+                || sp.object_count_probs.iter().any(|p| p.is_nan() || *p < 0.0)
                 || (total - 1.0).abs() > 1e-9
             {
                 return Err(format!(

@@ -21,7 +21,10 @@ pub struct Repairs {
     pub polygons_triangulated: usize,
     /// Faces with a repeated corner or zero area, dropped.
     pub degenerate_faces_dropped: usize,
-    /// Vertices no face refers to, removed (they would distort the bounding box).
+    /// Vertices no face of the file refers to.
+    pub unreferenced_vertices: usize,
+    /// Vertices removed in all: the unreferenced ones and those only degenerate faces used
+    /// (they would distort the bounding box).
     pub unreferenced_vertices_removed: usize,
 }
 
@@ -213,6 +216,13 @@ fn finish(
     file_faces: usize,
     mut repairs: Repairs,
 ) -> std::result::Result<LoadedMesh, String> {
+    let mut used = vec![false; vertices.len()];
+    for t in &triangles {
+        for &i in t {
+            used[i as usize] = true;
+        }
+    }
+    repairs.unreferenced_vertices = used.iter().filter(|u| !**u).count();
     let mut kept = Vec::with_capacity(triangles.len());
     for t in triangles {
         let [a, b, c] = t.map(|i| vertices[i as usize]);
@@ -295,6 +305,7 @@ mod tests {
         assert!(m.repairs.fused_header && m.repairs.crlf_line_endings);
         assert_eq!(m.repairs.polygons_triangulated, 1);
         assert_eq!(m.repairs.degenerate_faces_dropped, 1);
+        assert_eq!(m.repairs.unreferenced_vertices, 1);
         assert_eq!(m.repairs.unreferenced_vertices_removed, 1);
         assert_eq!(m.mesh.triangles.len(), 2);
         assert_eq!(m.mesh.vertices.len(), 4);

@@ -22,10 +22,13 @@ pub struct PreparedMesh {
     pub sha256: String,
 }
 
+/// A mesh parsed at most once; a parse error is kept as text and reported to every caller.
+type Slot = OnceLock<Result<Arc<PreparedMesh>, String>>;
+
 pub struct MeshCache {
     index: ModelIndex,
     /// One slot per (class, model), in the index's order.
-    slots: Vec<Vec<OnceLock<Result<Arc<PreparedMesh>, String>>>>,
+    slots: Vec<Vec<Slot>>,
     class_names: Vec<String>,
 }
 
@@ -67,7 +70,7 @@ impl MeshCache {
                 .map_err(|e| e.to_string())
         })
         .clone()
-        .map_err(|m| Error::Usage(m))
+        .map_err(Error::Usage)
     }
 }
 
@@ -86,7 +89,7 @@ fn prepare(path: &PathBuf, root: &std::path::Path) -> Result<PreparedMesh> {
     let mut mesh = loaded.mesh;
     let (lo, hi) = mesh.bounds();
     let max_extent = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max);
-    if !(max_extent > 0.0) {
+    if max_extent.is_nan() || max_extent <= 0.0 {
         return Err(Error::invalid(path, "mesh has zero extent"));
     }
     let (cx, cy) = (0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]));

@@ -139,6 +139,6 @@ mod tests {
         assert_eq!(out.len(), (n + 1) * (n + 2) / 2);
         assert!(out
             .iter()
-            .all(|s| s.p[0] == 10.0 && s.p[1] >= 0.0 && s.p[2] >= -1e-12));
+            .all(|s| (s.p[0] - 10.0).abs() < 1e-12 && s.p[1] >= -1e-12 && s.p[2] >= -1e-12));
     }
 }

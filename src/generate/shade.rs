@@ -31,6 +31,7 @@ impl ScanIntensity {
 /// i = ρ |⟨n, r̂⟩| / d², scaled so the object's mean is scan_mean · ρ / ρ̄, plus
 /// N(0, σ · scan_mean), clamped to the scan's own range (within [0, max]).
 /// `beam` holds (unit beam direction, range) per object point; `normals` the face normals.
+#[allow(clippy::too_many_arguments)]
 pub fn object_intensity(
     rho: f64,
     rho_mean: f64,

@@ -43,11 +43,11 @@ impl Confusion {
             }
         };
         let mut per_class = Vec::new();
-        for c in 1..n {
+        for (c, name) in names.iter().enumerate().take(n).skip(1) {
             let tp = at(c, c) as f64;
             let fp = (0..n).map(|g| at(c, g)).sum::<u64>() as f64 - tp;
             let fn_ = (0..n).map(|p| at(p, c)).sum::<u64>() as f64 - tp;
-            per_class.push((names[c].clone(), 100.0 * tp / (tp + fp + fn_ + 1e-15)));
+            per_class.push((name.clone(), 100.0 * tp / (tp + fp + fn_ + 1e-15)));
         }
         let miou = per_class.iter().map(|(_, v)| v).sum::<f64>() / per_class.len().max(1) as f64;
         SemanticMetrics { miou, per_class }

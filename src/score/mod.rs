@@ -157,12 +157,12 @@ pub fn score(ds: &Dataset, methods: &[Method], protocol: Protocol) -> Result<Rep
         let mut objects = m.instances.as_ref().map(|_| ObjectCounts::default());
         let mut confusion = m.has_semantics.then(|| Confusion::new(n_learning));
         let mut scored = 0;
-        for b in 0..RANGE_BINS.len() {
+        for (b, pool) in bins.iter_mut().enumerate() {
             let (np, nn) = partials.iter().fold((0, 0), |(a, c), p| {
                 (a + p[k].bins[b].pos.len(), c + p[k].bins[b].neg.len())
             });
-            bins[b].pos.reserve_exact(np);
-            bins[b].neg.reserve_exact(nn);
+            pool.pos.reserve_exact(np);
+            pool.neg.reserve_exact(nn);
         }
         for p in &partials {
             let p = &p[k];
