@@ -464,16 +464,36 @@ fn generate_rejects_bad_input_by_name() {
             std::fs::write(f.path(), "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 7\n").unwrap();
         }
     }
-    let e = run_err(&generate_args(
-        &base,
-        &modelnet,
-        &dir.path().join("out2"),
-        &["--seed", "3"],
-    ));
-    assert!(
-        e.contains(".off") && e.contains("refers to vertex 7"),
-        "{e}"
-    );
+    let mut failed = 0;
+    for seed in ["1", "2", "3", "4", "5", "6"] {
+        let out2 = dir.path().join(format!("out-{seed}"));
+        let args = [
+            "generate",
+            "--manifest",
+            "semantickitti-ood",
+            "--split",
+            "multi",
+            "--base",
+            s(&base),
+            "--modelnet",
+            s(&modelnet),
+            "--out",
+            s(&out2),
+            "--seed",
+            seed,
+        ];
+        let o = run(&args);
+        if !o.status.success() {
+            let e = String::from_utf8_lossy(&o.stderr);
+            assert!(
+                e.contains(".off") && e.contains("refers to vertex 7"),
+                "{e}"
+            );
+            assert!(!out2.join("SHA256SUMS").exists());
+            failed += 1;
+        }
+    }
+    assert!(failed > 0, "no seed selected a (malformed) model");
     // An unknown split.
     let e = run_err(&[
         "generate",
