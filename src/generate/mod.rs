@@ -137,10 +137,11 @@ pub fn run(opts: &Options) -> Result<Summary> {
     let index = ModelIndex::scan(&opts.modelnet, &m.classes)?;
     index.require_complete()?;
     let models = MeshCache::new(index);
+    let surfaces = place::AllowedSurfaces::new(&split.surfaces, &m.labels);
     let ctx = Context {
         split,
         rules: &m.file.placement,
-        labels: &m.labels,
+        surfaces: &surfaces,
         classes: &m.classes,
         models: &models,
         projection: Projection::new(&m.file.sensor),
@@ -231,19 +232,20 @@ fn process_scan(
 ) -> Result<ScanRecord> {
     let (points, labels) = read_labeled_scan(&s.scan, &s.labels)?;
     let mut rng = rng::scan_stream(seed, &m.file.name, split, &s.sequence, &s.id);
-    let g = generate_scan(ctx, &points, &labels, &mut rng)?;
+    let base_points = points.len();
+    let g = generate_scan(ctx, points, labels, &mut rng)?;
     let (pb, lb) = (scan_bytes(&g.points), label_bytes(&g.labels));
-    write_atomic_bytes(bin, &pb)?;
-    write_atomic_bytes(label, &lb)?;
+    write_atomic_bytes(bin, pb)?;
+    write_atomic_bytes(label, lb)?;
     let record = ScanRecord {
         sequence: s.sequence.clone(),
         id: s.id.clone(),
-        base_points: points.len(),
+        base_points,
         points: g.points.len(),
         objects: g.objects,
         failures: g.failures,
-        scan_sha256: hex(&Sha256::digest(&pb)),
-        label_sha256: hex(&Sha256::digest(&lb)),
+        scan_sha256: hex(&Sha256::digest(pb)),
+        label_sha256: hex(&Sha256::digest(lb)),
     };
     // The record is written last: its presence means the scan is finished.
     write_atomic_bytes(

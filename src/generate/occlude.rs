@@ -4,7 +4,7 @@
 use crate::io::Point;
 
 use super::place::Rejection;
-use super::project::{azimuth_bucket, mark_bucket, AzimuthIndex, Projection, AZIMUTH_BUCKETS};
+use super::project::{column_buckets, mark_buckets, AzimuthIndex, Projection, AZIMUTH_BUCKETS};
 use super::sample::SurfaceSample;
 
 /// The object layer of the range image: which object won each cell, at what range, with
@@ -27,6 +27,7 @@ pub struct ObjectLayer {
     pub visible: Vec<usize>,
     /// Azimuth buckets any committed object touched.
     marked: Box<[bool; AZIMUTH_BUCKETS]>,
+    column_buckets: Vec<(u16, u16)>,
     /// Every cell any attempt touched, so a reset costs only what was used.
     dirty: Vec<u32>,
 }
@@ -49,6 +50,7 @@ impl ObjectLayer {
             cells_of: Vec::new(),
             visible: Vec::new(),
             marked: Box::new([false; AZIMUTH_BUCKETS]),
+            column_buckets: column_buckets(&proj),
             dirty: Vec::new(),
         }
     }
@@ -90,7 +92,7 @@ impl ObjectLayer {
         let stamp = self.attempt;
         self.touched.clear();
         let mut marked = Box::new([false; AZIMUTH_BUCKETS]);
-        let mut last_bucket = usize::MAX;
+        let mut last_column = usize::MAX;
         for s in samples {
             let (c, r) = self.proj.cell(s.p[0], s.p[1], s.p[2]);
             if self.stamp[c] != stamp {
@@ -98,14 +100,14 @@ impl ObjectLayer {
                 self.best_range[c] = r;
                 self.best_tri[c] = s.tri;
                 self.touched.push(c as u32);
+                let u = c % self.proj.w;
+                if u != last_column {
+                    mark_buckets(&mut marked, self.column_buckets[u]);
+                    last_column = u;
+                }
             } else if r < self.best_range[c] {
                 self.best_range[c] = r;
                 self.best_tri[c] = s.tri;
-            }
-            let b = azimuth_bucket(s.p[0], s.p[1]);
-            if b != last_bucket {
-                mark_bucket(&mut marked, b);
-                last_bucket = b;
             }
         }
         // Scan minimum range for the touched cells not known yet.

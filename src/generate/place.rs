@@ -123,48 +123,64 @@ pub struct SurfaceGrid {
     candidates: Vec<u32>,
 }
 
-impl SurfaceGrid {
-    pub fn build(
-        points: &[Point],
-        labels: &[Label],
-        surfaces: &[u16],
-        table: &LabelTable,
-        rules: &PlacementRules,
-    ) -> Self {
-        let cell = rules.grid_cell_m;
-        let half = rules.radius_m + 2.0 * cell;
-        let n = (2.0 * half / cell).ceil() as usize;
+/// Which semantic ids an object may stand on: the split's surfaces, and ids of the same
+/// learning class (lane marking is road). Built once per run.
+pub struct AllowedSurfaces(Box<[bool]>);
+
+impl AllowedSurfaces {
+    pub fn new(surfaces: &[u16], table: &LabelTable) -> Self {
         let learning: Vec<usize> = surfaces
             .iter()
             .map(|&s| table.learning(s))
             .filter(|&l| l != 0)
             .collect();
-        // Allowed: a split surface, or a label that is the same learning class (lane marking on road).
-        let mut allowed_id = [false; 65536];
+        let mut allowed = vec![false; 1 << 16].into_boxed_slice();
         for l in &table.labels {
-            if surfaces.contains(&l.id) || (l.learning != 0 && learning.contains(&l.learning)) {
-                allowed_id[l.id as usize] = true;
+            if l.learning != 0 && learning.contains(&l.learning) {
+                allowed[l.id as usize] = true;
             }
         }
         for &s in surfaces {
-            allowed_id[s as usize] = true;
+            allowed[s as usize] = true;
         }
-        let allowed: Vec<bool> = labels
-            .iter()
-            .map(|l| allowed_id[l.semantic() as usize])
-            .collect();
+        AllowedSurfaces(allowed)
+    }
+
+    #[inline]
+    pub fn contains(&self, label: Label) -> bool {
+        self.0[label.semantic() as usize]
+    }
+}
+
+impl SurfaceGrid {
+    pub fn build(
+        points: &[Point],
+        labels: &[Label],
+        surfaces: &AllowedSurfaces,
+        rules: &PlacementRules,
+    ) -> Self {
+        let cell = rules.grid_cell_m;
+        let half = rules.radius_m + 2.0 * cell;
+        let n = (2.0 * half / cell).ceil() as usize;
+        let inv = 1.0 / cell;
+        let allowed: Vec<bool> = labels.iter().map(|&l| surfaces.contains(l)).collect();
         let cell_of = |p: &Point| -> Option<usize> {
             let (x, y) = (p[0] as f64 + half, p[1] as f64 + half);
             if x < 0.0 || y < 0.0 {
                 return None;
             }
-            let (i, j) = ((x / cell) as usize, (y / cell) as usize);
+            let (i, j) = ((x * inv) as usize, (y * inv) as usize);
             (i < n && j < n).then_some(j * n + i)
         };
+        const OUTSIDE: u32 = u32::MAX;
+        let cells: Vec<u32> = points
+            .iter()
+            .map(|p| cell_of(p).map_or(OUTSIDE, |k| k as u32))
+            .collect();
         let mut start = vec![0u32; n * n + 1];
-        for p in points {
-            if let Some(k) = cell_of(p) {
-                start[k + 1] += 1;
+        for &k in &cells {
+            if k != OUTSIDE {
+                start[k as usize + 1] += 1;
             }
         }
         for k in 0..n * n {
@@ -173,8 +189,9 @@ impl SurfaceGrid {
         let mut fill = start.clone();
         let mut order = vec![0u32; start[n * n] as usize];
         let mut has_allowed = vec![false; n * n];
-        for (i, p) in points.iter().enumerate() {
-            if let Some(k) = cell_of(p) {
+        for (i, &k) in cells.iter().enumerate() {
+            if k != OUTSIDE {
+                let k = k as usize;
                 order[fill[k] as usize] = i as u32;
                 fill[k] += 1;
                 has_allowed[k] |= allowed[i];
@@ -186,8 +203,8 @@ impl SurfaceGrid {
                     ((k % n) as f64 + 0.5) * cell - half,
                     ((k / n) as f64 + 0.5) * cell - half,
                 );
-                let r = cx.hypot(cy);
-                has_allowed[k] && r >= rules.min_range_m && r <= rules.radius_m
+                let r2 = cx * cx + cy * cy;
+                has_allowed[k] && r2 >= rules.min_range_m.powi(2) && r2 <= rules.radius_m.powi(2)
             })
             .map(|k| k as u32)
             .collect();

@@ -27,13 +27,15 @@ impl Projection {
     #[inline]
     pub fn cell(&self, x: f64, y: f64, z: f64) -> (usize, f64) {
         let r = (x * x + y * y + z * z).sqrt();
-        let u = (0.5 * (1.0 - y.atan2(x) / std::f64::consts::PI) * self.w as f64).floor();
+        let u = 0.5 * (1.0 - y.atan2(x) / std::f64::consts::PI) * self.w as f64;
         let s = if r > 0.0 {
             (z / r).clamp(-1.0, 1.0)
         } else {
             0.0
         };
-        let v = ((1.0 - (s.asin() - self.fov_down) / self.fov) * self.h as f64).floor();
+        let v = (1.0 - (s.asin() - self.fov_down) / self.fov) * self.h as f64;
+        // floor, then clamp: the cast truncates, which differs from floor only on (-1, 0), and
+        // that clamps to 0 either way; it saves a libm call (baseline x86-64 has no roundsd).
         let u = (u.max(0.0) as usize).min(self.w - 1);
         let v = (v.max(0.0) as usize).min(self.h - 1);
         (v * self.w + u, r)
@@ -69,17 +71,21 @@ impl Projection {
 /// Monotone stand-in for atan2 without trigonometry ("diamond angle"), in [0, 4).
 #[inline]
 fn pseudo_angle(x: f64, y: f64) -> f64 {
-    let s = x.abs() + y.abs();
-    if s == 0.0 {
+    if x == 0.0 && y == 0.0 {
         return 0.0;
     }
-    let t = y / s;
-    let a = if x >= 0.0 {
-        t
+    // One quadrant per unit, counter-clockwise from +x, like atan2 mapped onto [0, 4).
+    if y >= 0.0 {
+        if x >= 0.0 {
+            y / (x + y)
+        } else {
+            1.0 - x / (y - x)
+        }
+    } else if x < 0.0 {
+        2.0 - y / (-x - y)
     } else {
-        2.0 * if y >= 0.0 { 1.0 } else { -1.0 } - t
-    };
-    (a + 2.0).rem_euclid(4.0)
+        3.0 + x / (x - y)
+    }
 }
 
 /// Scan points bucketed by azimuth, so an object only looks at the points in its own sector.
@@ -129,11 +135,27 @@ impl AzimuthIndex {
     }
 }
 
-/// Mark a bucket and its neighbours (a cell's column may straddle a bucket edge).
-pub fn mark_bucket(marked: &mut [bool; AZIMUTH_BUCKETS], b: usize) {
-    marked[(b + AZIMUTH_BUCKETS - 1) % AZIMUTH_BUCKETS] = true;
-    marked[b] = true;
-    marked[(b + 1) % AZIMUTH_BUCKETS] = true;
+/// For each image column, the azimuth buckets its points can fall in (one bucket of slack on
+/// each side for rounding), so an object marks buckets per touched cell, not per sample.
+pub fn column_buckets(proj: &Projection) -> Vec<(u16, u16)> {
+    (0..proj.w)
+        .map(|u| {
+            let az = |c: f64| std::f64::consts::PI * (1.0 - 2.0 * c / proj.w as f64);
+            let (hi, lo) = (az(u as f64), az(u as f64 + 1.0));
+            let b0 = azimuth_bucket(lo.cos(), lo.sin());
+            let b1 = azimuth_bucket(hi.cos(), hi.sin());
+            let first = (b0 + AZIMUTH_BUCKETS - 1) % AZIMUTH_BUCKETS;
+            let span = (b1 + AZIMUTH_BUCKETS - b0) % AZIMUTH_BUCKETS + 2;
+            (first as u16, span as u16)
+        })
+        .collect()
+}
+
+/// Mark `span + 1` buckets from `first` on, wrapping around.
+pub fn mark_buckets(marked: &mut [bool; AZIMUTH_BUCKETS], (first, span): (u16, u16)) {
+    for k in 0..=span as usize {
+        marked[(first as usize + k) % AZIMUTH_BUCKETS] = true;
+    }
 }
 
 #[cfg(test)]
@@ -182,7 +204,7 @@ mod tests {
     fn pseudo_angle_is_monotone_in_azimuth() {
         let mut prev = -1.0;
         for k in 0..3600 {
-            let a = -std::f64::consts::PI + k as f64 * std::f64::consts::TAU / 3600.0 + 1e-9;
+            let a = k as f64 * std::f64::consts::TAU / 3600.0 + 1e-9;
             let pa = pseudo_angle(a.cos(), a.sin());
             assert!(pa > prev, "at {a}");
             prev = pa;

@@ -6,12 +6,14 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::error::Result;
 use crate::io::{Label, Point};
-use crate::manifest::{ClassTable, LabelTable, PlacementRules, SplitRules};
+use crate::manifest::{ClassTable, PlacementRules, SplitRules};
 
 use super::label::{assemble, ObjectPoints};
 use super::models::{MeshCache, PreparedMesh};
 use super::occlude::ObjectLayer;
-use super::place::{fit_ground, free_space, Footprint, GroundPlane, Pose, Rejection, SurfaceGrid};
+use super::place::{
+    fit_ground, free_space, AllowedSurfaces, Footprint, GroundPlane, Pose, Rejection, SurfaceGrid,
+};
 use super::project::{AzimuthIndex, Projection};
 use super::record::{FailureRecord, ObjectRecord, PoseRecord};
 use super::sample::{draw_objects, place_vertices, sample_surface, ObjectDraw, SurfaceSample};
@@ -21,7 +23,7 @@ use super::shade::{object_intensity, ScanIntensity};
 pub struct Context<'a> {
     pub split: &'a SplitRules,
     pub rules: &'a PlacementRules,
-    pub labels: &'a LabelTable,
+    pub surfaces: &'a AllowedSurfaces,
     pub classes: &'a ClassTable,
     pub models: &'a MeshCache,
     pub projection: Projection,
@@ -51,18 +53,19 @@ thread_local! {
 }
 
 /// Insert anomalies into one base scan. The body is the protocol, stage by stage.
+/// A scan without objects is handed back untouched (no copy).
 pub fn generate_scan(
     ctx: &Context,
-    points: &[Point],
-    labels: &[Label],
+    points: Vec<Point>,
+    labels: Vec<Label>,
     rng: &mut ChaCha8Rng,
 ) -> Result<GeneratedScan> {
     // sample: does this scan get objects, and which?
     let draws = draw_objects(ctx.split, ctx.classes, ctx.models, rng);
     if draws.is_empty() {
         return Ok(GeneratedScan {
-            points: points.to_vec(),
-            labels: labels.to_vec(),
+            points,
+            labels,
             objects: vec![],
             failures: vec![],
         });
@@ -74,7 +77,7 @@ pub fn generate_scan(
         }
         let layer = slot.as_mut().unwrap();
         layer.reset();
-        insert(ctx, points, labels, draws, layer, rng)
+        insert(ctx, &points, &labels, draws, layer, rng)
     })
 }
 
@@ -86,7 +89,7 @@ fn insert(
     layer: &mut ObjectLayer,
     rng: &mut ChaCha8Rng,
 ) -> Result<GeneratedScan> {
-    let grid = SurfaceGrid::build(points, labels, &ctx.split.surfaces, ctx.labels, ctx.rules);
+    let grid = SurfaceGrid::build(points, labels, ctx.surfaces, ctx.rules);
     let azimuth = AzimuthIndex::build(points);
 
     // place + project + occlude, one object after the other.
@@ -230,6 +233,7 @@ fn place_object(
         lo[1].abs().max(hi[1].abs()) * scale,
         hi[2] * scale,
     );
+    let r2_max = rules.radius_m * rules.radius_m;
     let mut last = Rejection::NoAllowedSurface;
     for attempt in 1..=rules.attempts {
         let Some((x, y)) = grid.propose(rng) else {
@@ -277,7 +281,7 @@ fn place_object(
             if scratch
                 .placed
                 .iter()
-                .any(|v| v[0].hypot(v[1]) > rules.radius_m)
+                .any(|v| v[0] * v[0] + v[1] * v[1] > r2_max)
             {
                 return Err(Rejection::OutsideRadius);
             }

@@ -14,7 +14,10 @@ pub type Point = [f32; 4];
 pub type SweepPoint = [f32; 5];
 
 /// A SemanticKITTI label word.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, bytemuck::Pod, bytemuck::Zeroable,
+)]
+#[repr(transparent)]
 pub struct Label(pub u32);
 
 impl Label {
@@ -29,38 +32,50 @@ impl Label {
     }
 }
 
-fn read_file(path: &Path) -> Result<Vec<u8>> {
-    std::fs::read(path).map_err(|e| Error::io(path, e))
+/// Read a file of fixed-size records straight into a typed buffer (one allocation, no copy).
+/// Returns the records and the file size in bytes; a size that is not a whole number of
+/// records is reported as `Err(size)`.
+fn read_pod<T: bytemuck::Pod>(path: &Path) -> Result<std::result::Result<Vec<T>, usize>> {
+    use std::io::Read;
+    let mut f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let size = f.metadata().map_err(|e| Error::io(path, e))?.len() as usize;
+    let record = std::mem::size_of::<T>();
+    if size % record != 0 {
+        return Ok(Err(size));
+    }
+    let mut out: Vec<T> = vec![T::zeroed(); size / record];
+    f.read_exact(bytemuck::cast_slice_mut(&mut out))
+        .map_err(|e| Error::io(path, e))?;
+    // A file that grew while we read it is not the file we sized.
+    let mut probe = [0u8; 1];
+    if f.read(&mut probe).map_err(|e| Error::io(path, e))? != 0 {
+        return Err(Error::invalid(path, "file changed while being read"));
+    }
+    Ok(Ok(out))
 }
 
-fn read_records<const N: usize>(path: &Path, what: &str) -> Result<Vec<[f32; N]>> {
-    let bytes = read_file(path)?;
+fn read_records<const N: usize>(path: &Path, what: &str) -> Result<Vec<[f32; N]>>
+where
+    [f32; N]: bytemuck::Pod,
+{
     let record = 4 * N;
-    if bytes.is_empty() {
-        return Err(Error::invalid(path, format!("empty {what} file (0 bytes)")));
-    }
-    if bytes.len() % record != 0 {
-        return Err(Error::invalid(
-            path,
-            format!(
-                "size {} bytes is not a multiple of the {record}-byte {what} record (truncated file?)",
-                bytes.len()
-            ),
-        ));
-    }
-    let mut out = Vec::with_capacity(bytes.len() / record);
-    for (i, chunk) in bytes.chunks_exact(record).enumerate() {
-        let mut p = [0f32; N];
-        for (k, v) in p.iter_mut().enumerate() {
-            *v = f32::from_le_bytes(chunk[4 * k..4 * k + 4].try_into().unwrap());
-        }
-        if !p.iter().all(|v| v.is_finite()) {
+    let out: Vec<[f32; N]> = match read_pod(path)? {
+        Ok(v) => v,
+        Err(size) => {
             return Err(Error::invalid(
                 path,
-                format!("point {i} has a non-finite value {p:?}"),
-            ));
+                format!("size {size} bytes is not a multiple of the {record}-byte {what} record (truncated file?)"),
+            ))
         }
-        out.push(p);
+    };
+    if out.is_empty() {
+        return Err(Error::invalid(path, format!("empty {what} file (0 bytes)")));
+    }
+    if let Some(i) = out.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
+        return Err(Error::invalid(
+            path,
+            format!("point {i} has a non-finite value {:?}", out[i]),
+        ));
     }
     Ok(out)
 }
@@ -77,23 +92,14 @@ pub fn read_nuscenes_sweep(path: &Path) -> Result<Vec<SweepPoint>> {
 
 /// Read a `.label` file.
 pub fn read_labels(path: &Path) -> Result<Vec<Label>> {
-    let bytes = read_file(path)?;
-    if bytes.is_empty() {
-        return Err(Error::invalid(path, "empty label file (0 bytes)"));
-    }
-    if bytes.len() % 4 != 0 {
-        return Err(Error::invalid(
+    match read_pod::<Label>(path)? {
+        Err(size) => Err(Error::invalid(
             path,
-            format!(
-                "size {} bytes is not a multiple of 4 (uint32 labels; truncated file?)",
-                bytes.len()
-            ),
-        ));
+            format!("size {size} bytes is not a multiple of 4 (uint32 labels; truncated file?)"),
+        )),
+        Ok(v) if v.is_empty() => Err(Error::invalid(path, "empty label file (0 bytes)")),
+        Ok(v) => Ok(v),
     }
-    Ok(bytes
-        .chunks_exact(4)
-        .map(|c| Label(u32::from_le_bytes(c.try_into().unwrap())))
-        .collect())
 }
 
 /// Read a scan and its labels, checking that they describe the same points.
@@ -114,22 +120,20 @@ pub fn read_labeled_scan(scan: &Path, labels: &Path) -> Result<(Vec<Point>, Vec<
     Ok((points, labels_v))
 }
 
-pub fn scan_bytes(points: &[Point]) -> Vec<u8> {
-    let mut out = Vec::with_capacity(points.len() * 16);
-    for p in points {
-        for v in p {
-            out.extend_from_slice(&v.to_le_bytes());
-        }
-    }
-    out
+// The file formats are little-endian; on such hosts the in-memory layout is the file layout.
+#[cfg(not(target_endian = "little"))]
+compile_error!(
+    "lidar-ood reads and writes little-endian files by viewing memory; port scan.rs first"
+);
+
+/// The bytes of a scan as written to disk (a view, no copy).
+pub fn scan_bytes(points: &[Point]) -> &[u8] {
+    bytemuck::cast_slice(points)
 }
 
-pub fn label_bytes(labels: &[Label]) -> Vec<u8> {
-    let mut out = Vec::with_capacity(labels.len() * 4);
-    for l in labels {
-        out.extend_from_slice(&l.0.to_le_bytes());
-    }
-    out
+/// The bytes of a label file as written to disk (a view, no copy).
+pub fn label_bytes(labels: &[Label]) -> &[u8] {
+    bytemuck::cast_slice(labels)
 }
 
 /// Write a scan atomically. Refuses non-finite coordinates (they would poison every reader).
@@ -143,14 +147,12 @@ pub fn write_scan(path: &Path, points: &[Point]) -> Result<()> {
             ),
         ));
     }
-    let bytes = scan_bytes(points);
-    write_atomic(path, |w: &mut dyn Write| w.write_all(&bytes))
+    write_atomic(path, |w: &mut dyn Write| w.write_all(scan_bytes(points)))
 }
 
 /// Write labels atomically.
 pub fn write_labels(path: &Path, labels: &[Label]) -> Result<()> {
-    let bytes = label_bytes(labels);
-    write_atomic(path, |w: &mut dyn Write| w.write_all(&bytes))
+    write_atomic(path, |w: &mut dyn Write| w.write_all(label_bytes(labels)))
 }
 
 #[cfg(test)]
