@@ -40,7 +40,7 @@ fn read_pod<T: bytemuck::Pod>(path: &Path) -> Result<std::result::Result<Vec<T>,
     let mut f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let size = f.metadata().map_err(|e| Error::io(path, e))?.len() as usize;
     let record = std::mem::size_of::<T>();
-    if size % record != 0 {
+    if !size.is_multiple_of(record) {
         return Ok(Err(size));
     }
     let mut out: Vec<T> = vec![T::zeroed(); size / record];
