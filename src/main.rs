@@ -16,6 +16,8 @@ enum Command {
     Generate(cmd::generate::Args),
     Score(cmd::score::Args),
     Demo(cmd::demo::Args),
+    /// Time generate and score against the NumPy references.
+    Bench(cmd::bench::Args),
 }
 
 fn main() {
@@ -25,6 +27,7 @@ fn main() {
         Command::Generate(a) => cmd::generate::run(a),
         Command::Score(a) => cmd::score::run(a),
         Command::Demo(a) => cmd::demo::run(a),
+        Command::Bench(a) => cmd::bench::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e}");

@@ -4,11 +4,34 @@
 
 use serde::Serialize;
 
-/// Scores of anomaly (positive) and inlier (negative) points.
+/// Scores of anomaly (positive) and inlier (negative) points, as [`key`]s.
 #[derive(Debug, Default, Clone)]
 pub struct Pool {
-    pub pos: Vec<f32>,
-    pub neg: Vec<f32>,
+    pub pos: Vec<u32>,
+    pub neg: Vec<u32>,
+}
+
+/// A score as a u32 whose ascending order is the score's descending order (−0 and +0 are one
+/// score, as for numpy), so pools sort with a radix sort and compare as integers.
+#[inline]
+pub fn key(score: f32) -> u32 {
+    let bits = if score == 0.0 { 0 } else { score.to_bits() };
+    let ascending = if bits & 0x8000_0000 != 0 {
+        !bits
+    } else {
+        bits | 0x8000_0000
+    };
+    !ascending
+}
+
+/// The score a key stands for.
+pub fn score_of(key: u32) -> f32 {
+    let ascending = !key;
+    f32::from_bits(if ascending & 0x8000_0000 != 0 {
+        ascending & 0x7FFF_FFFF
+    } else {
+        !ascending
+    })
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -23,10 +46,9 @@ pub struct PointMetrics {
     pub negatives: u64,
 }
 
-/// Sort descending (−0 and +0 are the same score, as for numpy).
-pub fn sort_desc(v: &mut [f32]) {
-    use rayon::slice::ParallelSliceMut;
-    v.par_sort_unstable_by(|a, b| b.partial_cmp(a).expect("scores are finite"));
+/// Sort keys ascending, i.e. scores descending.
+pub fn sort_keys(v: &mut [u32]) {
+    radsort::sort(v);
 }
 
 /// Neumaier-compensated sum, so the result does not depend on how many terms there are.
@@ -52,29 +74,47 @@ impl Sum {
 }
 
 /// (fps, tps, threshold) at every distinct threshold, descending: sklearn's `_binary_clf_curve`.
-/// `pos` and `neg` must be sorted descending.
-pub fn clf_curve(pos: &[f32], neg: &[f32], mut emit: impl FnMut(u64, u64, f32)) {
-    let (mut i, mut j) = (0usize, 0usize);
-    while i < pos.len() || j < neg.len() {
-        let t = match (pos.get(i), neg.get(j)) {
-            (Some(&a), Some(&b)) => a.max(b),
-            (Some(&a), None) => a,
-            (None, Some(&b)) => b,
-            (None, None) => unreachable!(),
-        };
-        while i < pos.len() && pos[i] == t {
-            i += 1;
+/// `pos` and `neg` are lists of runs, each sorted descending (the range bins), merged on the fly
+/// so the pooled scores never need a second copy.
+pub fn clf_curve(pos: &[&[u32]], neg: &[&[u32]], mut emit: impl FnMut(u64, u64, u32)) {
+    let mut pi = vec![0usize; pos.len()];
+    let mut ni = vec![0usize; neg.len()];
+    let (mut tp, mut fp) = (0u64, 0u64);
+    loop {
+        // The largest score (smallest key) at the head of any run is the next threshold.
+        let mut t = u32::MAX;
+        let mut any = false;
+        for (run, &i) in pos.iter().zip(&pi).chain(neg.iter().zip(&ni)) {
+            if let Some(&v) = run.get(i) {
+                t = t.min(v);
+                any = true;
+            }
         }
-        while j < neg.len() && neg[j] == t {
-            j += 1;
+        if !any {
+            break;
         }
-        emit(j as u64, i as u64, t);
+        for (run, i) in pos.iter().zip(pi.iter_mut()) {
+            let start = *i;
+            while *i < run.len() && run[*i] == t {
+                *i += 1;
+            }
+            tp += (*i - start) as u64;
+        }
+        for (run, i) in neg.iter().zip(ni.iter_mut()) {
+            let start = *i;
+            while *i < run.len() && run[*i] == t {
+                *i += 1;
+            }
+            fp += (*i - start) as u64;
+        }
+        emit(fp, tp, t);
     }
 }
 
 /// AUROC, FPR@95 (first ROC point with TPR > 0.95), its threshold, and AP.
-pub fn point_metrics(pos: &[f32], neg: &[f32]) -> PointMetrics {
-    let (np, nn) = (pos.len() as u64, neg.len() as u64);
+pub fn point_metrics(pos: &[&[u32]], neg: &[&[u32]]) -> PointMetrics {
+    let np = pos.iter().map(|r| r.len() as u64).sum::<u64>();
+    let nn = neg.iter().map(|r| r.len() as u64).sum::<u64>();
     let mut m = PointMetrics {
         auroc: None,
         fpr95: None,
@@ -91,7 +131,7 @@ pub fn point_metrics(pos: &[f32], neg: &[f32]) -> PointMetrics {
     let mut prev_tp = 0u64;
     // ROC with drop_intermediate: a point is dropped when both fps and tps have zero second
     // difference around it; we keep a window of three points.
-    let mut roc: Vec<(u64, u64, f32)> = Vec::new();
+    let mut roc: Vec<(u64, u64, u32)> = Vec::new();
     clf_curve(pos, neg, |fp, tp, t| {
         if tp > prev_tp {
             ap.add((tp - prev_tp) as f64 / np as f64 * (tp as f64 / (tp + fp) as f64));
@@ -112,7 +152,7 @@ pub fn point_metrics(pos: &[f32], neg: &[f32]) -> PointMetrics {
         auc.add((f - pf) * (r + pt) / 2.0);
         if m.fpr95.is_none() && r > 0.95 {
             m.fpr95 = Some(100.0 * f);
-            m.threshold = Some(t as f64);
+            m.threshold = Some(score_of(t) as f64);
         }
         pf = f;
         pt = r;
@@ -121,7 +161,7 @@ pub fn point_metrics(pos: &[f32], neg: &[f32]) -> PointMetrics {
     m
 }
 
-fn drop_intermediate(curve: &[(u64, u64, f32)]) -> Vec<(u64, u64, f32)> {
+fn drop_intermediate(curve: &[(u64, u64, u32)]) -> Vec<(u64, u64, u32)> {
     if curve.len() <= 2 {
         return curve.to_vec();
     }
@@ -142,21 +182,21 @@ mod tests {
     use super::*;
 
     fn metrics(scores: &[f32], labels: &[u8]) -> PointMetrics {
-        let mut pos: Vec<f32> = scores
+        let mut pos: Vec<u32> = scores
             .iter()
             .zip(labels)
             .filter(|(_, l)| **l == 1)
-            .map(|(s, _)| *s)
+            .map(|(s, _)| key(*s))
             .collect();
-        let mut neg: Vec<f32> = scores
+        let mut neg: Vec<u32> = scores
             .iter()
             .zip(labels)
             .filter(|(_, l)| **l == 0)
-            .map(|(s, _)| *s)
+            .map(|(s, _)| key(*s))
             .collect();
-        sort_desc(&mut pos);
-        sort_desc(&mut neg);
-        point_metrics(&pos, &neg)
+        sort_keys(&mut pos);
+        sort_keys(&mut neg);
+        point_metrics(&[&pos], &[&neg])
     }
 
     #[test]
@@ -176,6 +216,28 @@ mod tests {
         assert!((m.auroc.unwrap() - 50.0).abs() < 1e-12);
         assert!((m.ap.unwrap() - 100.0 / 3.0).abs() < 1e-12);
         assert_eq!(m.fpr95, Some(100.0));
+    }
+
+    #[test]
+    fn keys_order_scores_descending_and_round_trip() {
+        let v = [
+            f32::NEG_INFINITY,
+            -3.5,
+            -1e-30,
+            -0.0,
+            0.0,
+            1e-30,
+            0.25,
+            7.0,
+            f32::MAX,
+        ];
+        for w in v.windows(2) {
+            assert!(key(w[0]) >= key(w[1]), "{} vs {}", w[0], w[1]);
+        }
+        assert_eq!(key(-0.0), key(0.0));
+        for x in v {
+            assert_eq!(score_of(key(x)), if x == 0.0 { 0.0 } else { x });
+        }
     }
 
     #[test]

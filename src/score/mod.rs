@@ -16,7 +16,7 @@ use crate::io::{read_labeled_scan, read_labels, Label, Point};
 use crate::layout::{list_scans, ScanRef};
 use crate::manifest::{BaseLayout, LabelTable};
 
-use curve::{point_metrics, sort_desc, PointMetrics, Pool};
+use curve::{key, point_metrics, sort_keys, PointMetrics, Pool};
 use miou::{Confusion, SemanticMetrics};
 use object::{match_scan, object_metrics, ObjectCounts, ObjectMetrics};
 use predictions::{read_scores, Method};
@@ -144,7 +144,7 @@ pub fn score(ds: &Dataset, methods: &[Method], protocol: Protocol) -> Result<Rep
         m.check_files(&ds.scans)?;
     }
     let n_learning = ds.labels.learning_classes.len();
-    let partials: Vec<Vec<Partial>> = ds
+    let mut partials: Vec<Vec<Partial>> = ds
         .scans
         .par_iter()
         .map(|s| score_scan(ds, s, methods, protocol, n_learning))
@@ -152,7 +152,8 @@ pub fn score(ds: &Dataset, methods: &[Method], protocol: Protocol) -> Result<Rep
 
     let mut results = Vec::new();
     for (k, m) in methods.iter().enumerate() {
-        // Pool in scan order (object sums are then independent of scheduling).
+        // Pool in scan order (object sums are then independent of scheduling), freeing each
+        // scan's share as it is moved over: the scores exist once, 4 bytes a point.
         let mut bins: Vec<Pool> = vec![Pool::default(); RANGE_BINS.len()];
         let mut objects = m.instances.as_ref().map(|_| ObjectCounts::default());
         let mut confusion = m.has_semantics.then(|| Confusion::new(n_learning));
@@ -164,10 +165,10 @@ pub fn score(ds: &Dataset, methods: &[Method], protocol: Protocol) -> Result<Rep
             pool.pos.reserve_exact(np);
             pool.neg.reserve_exact(nn);
         }
-        for p in &partials {
-            let p = &p[k];
+        for p in partials.iter_mut() {
+            let p = &mut p[k];
             scored += p.scored as usize;
-            for (dst, src) in bins.iter_mut().zip(&p.bins) {
+            for (dst, src) in bins.iter_mut().zip(std::mem::take(&mut p.bins)) {
                 dst.pos.extend_from_slice(&src.pos);
                 dst.neg.extend_from_slice(&src.neg);
             }
@@ -180,9 +181,9 @@ pub fn score(ds: &Dataset, methods: &[Method], protocol: Protocol) -> Result<Rep
         }
         let mut range_ap = Vec::new();
         for (b, pool) in bins.iter_mut().enumerate() {
-            sort_desc(&mut pool.pos);
-            sort_desc(&mut pool.neg);
-            let pm = point_metrics(&pool.pos, &pool.neg);
+            sort_keys(&mut pool.pos);
+            sort_keys(&mut pool.neg);
+            let pm = point_metrics(&[&pool.pos], &[&pool.neg]);
             range_ap.push(RangeBin {
                 range_m: [RANGE_BINS[b].0, RANGE_BINS[b].1],
                 ap: pm.ap,
@@ -190,7 +191,9 @@ pub fn score(ds: &Dataset, methods: &[Method], protocol: Protocol) -> Result<Rep
                 negatives: pm.negatives,
             });
         }
-        let point = pooled_metrics(bins);
+        let pos: Vec<&[u32]> = bins.iter().map(|b| b.pos.as_slice()).collect();
+        let neg: Vec<&[u32]> = bins.iter().map(|b| b.neg.as_slice()).collect();
+        let point = point_metrics(&pos, &neg);
         results.push(MethodResult {
             name: m.name.clone(),
             path: m.root.clone(),
@@ -201,7 +204,6 @@ pub fn score(ds: &Dataset, methods: &[Method], protocol: Protocol) -> Result<Rep
             scans_scored: scored,
         });
     }
-    drop(partials);
     Ok(Report {
         dataset: ds.root.clone(),
         anomaly_label: ds.anomaly_label,
@@ -209,24 +211,6 @@ pub fn score(ds: &Dataset, methods: &[Method], protocol: Protocol) -> Result<Rep
         scans: ds.scans.len(),
         methods: results,
     })
-}
-
-/// Merge the (sorted) bins into one pool, freeing each bin as it goes, and score it.
-fn pooled_metrics(bins: Vec<Pool>) -> PointMetrics {
-    let np = bins.iter().map(|b| b.pos.len()).sum();
-    let nn = bins.iter().map(|b| b.neg.len()).sum();
-    let mut all = Pool {
-        pos: Vec::with_capacity(np),
-        neg: Vec::with_capacity(nn),
-    };
-    for b in bins {
-        all.pos.extend_from_slice(&b.pos);
-        all.neg.extend_from_slice(&b.neg);
-    }
-    // The stable sort merges the already sorted runs of the bins cheaply.
-    all.pos.sort_by(|a, b| b.partial_cmp(a).expect("finite"));
-    all.neg.sort_by(|a, b| b.partial_cmp(a).expect("finite"));
-    point_metrics(&all.pos, &all.neg)
 }
 
 /// ‖xyz‖ in float32 as numpy computes it for the STU script.
@@ -271,9 +255,9 @@ fn score_scan(
                 }
                 let b = bin_of(ranges[k]).expect("evaluated ranges fall in a bin");
                 if anomaly(&labels[k]) {
-                    bins[b].pos.push(scores[k]);
+                    bins[b].pos.push(key(scores[k]));
                 } else {
-                    bins[b].neg.push(scores[k]);
+                    bins[b].neg.push(key(scores[k]));
                 }
             }
         }

@@ -175,22 +175,36 @@ pub fn read_scores(path: &Path, points: usize) -> Result<Vec<f32>> {
         }
         v
     } else {
-        let text =
-            std::str::from_utf8(&bytes).map_err(|_| Error::invalid(path, "not a text file"))?;
         let mut v = Vec::with_capacity(points);
-        for (no, line) in text.lines().enumerate() {
-            let t = line.trim();
+        for (no, line) in bytes.split(|&b| b == b'\n').enumerate() {
+            let t = line.trim_ascii();
             if t.is_empty() {
                 continue;
             }
             // Parse as float64 and round once to float32, as np.loadtxt(...).astype(np.float32).
-            let x: f64 = t.parse().map_err(|_| {
-                Error::invalid(path, format!("line {}: {t:?} is not a number", no + 1))
-            })?;
+            let shown = || String::from_utf8_lossy(t).into_owned();
+            let x: f64 = match lexical_core::parse(t) {
+                Ok(x) => x,
+                Err(_) => {
+                    let lower = shown().to_ascii_lowercase();
+                    let special = ["nan", "inf", "infinity"]
+                        .iter()
+                        .any(|s| lower.trim_start_matches(['+', '-']) == *s);
+                    let why = if special {
+                        "is not finite"
+                    } else {
+                        "is not a number"
+                    };
+                    return Err(Error::invalid(
+                        path,
+                        format!("line {}: score {:?} {why}", no + 1, shown()),
+                    ));
+                }
+            };
             if !x.is_finite() {
                 return Err(Error::invalid(
                     path,
-                    format!("line {}: score {t} is not finite", no + 1),
+                    format!("line {}: score {:?} is not finite", no + 1, shown()),
                 ));
             }
             v.push(x as f32);
