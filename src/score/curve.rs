@@ -126,55 +126,76 @@ pub fn point_metrics(pos: &[&[u32]], neg: &[&[u32]]) -> PointMetrics {
     if np == 0 {
         return m;
     }
-    // AP = Σ (R_k − R_{k−1}) P_k over all distinct thresholds.
+    // One pass over the distinct thresholds, in constant memory:
+    // AP = Σ (R_k − R_{k−1}) P_k over all of them, and the ROC with sklearn's
+    // drop_intermediate (a point goes when both fps and tps have zero second difference around
+    // it), decided on a sliding window of three raw points.
     let mut ap = Sum::default();
     let mut prev_tp = 0u64;
-    // ROC with drop_intermediate: a point is dropped when both fps and tps have zero second
-    // difference around it; we keep a window of three points.
-    let mut roc: Vec<(u64, u64, u32)> = Vec::new();
+    let mut roc = Roc {
+        np,
+        nn,
+        auc: Sum::default(),
+        last: (0.0, 0.0),
+        fpr95: None,
+    };
+    let mut window: [Option<(u64, u64, u32)>; 2] = [None, None];
     clf_curve(pos, neg, |fp, tp, t| {
         if tp > prev_tp {
             ap.add((tp - prev_tp) as f64 / np as f64 * (tp as f64 / (tp + fp) as f64));
             prev_tp = tp;
         }
-        roc.push((fp, tp, t));
+        let q = (fp, tp, t);
+        match window {
+            [None, None] => roc.keep(q), // the first point is always kept
+            [Some(a), Some(b)] if second_difference(a, b, q) => roc.keep(b),
+            _ => {}
+        }
+        window = [window[1], Some(q)];
     });
     m.ap = Some(100.0 * ap.value());
     if nn == 0 {
         return m; // sklearn: FPR undefined without negatives
     }
-    let kept = drop_intermediate(&roc);
-    // Prepend (0, 0, +inf) as roc_curve does.
-    let mut auc = Sum::default();
-    let (mut pf, mut pt) = (0.0f64, 0.0f64);
-    for &(fp, tp, t) in &kept {
-        let (f, r) = (fp as f64 / nn as f64, tp as f64 / np as f64);
-        auc.add((f - pf) * (r + pt) / 2.0);
-        if m.fpr95.is_none() && r > 0.95 {
-            m.fpr95 = Some(100.0 * f);
-            m.threshold = Some(score_of(t) as f64);
-        }
-        pf = f;
-        pt = r;
+    if let [Some(_), Some(last)] = window {
+        roc.keep(last); // the last point is always kept (a lone point was kept as the first)
     }
-    m.auroc = Some(100.0 * auc.value());
+    m.auroc = Some(100.0 * roc.auc.value());
+    if let Some((f, t)) = roc.fpr95 {
+        m.fpr95 = Some(100.0 * f);
+        m.threshold = Some(score_of(t) as f64);
+    }
     m
 }
 
-fn drop_intermediate(curve: &[(u64, u64, u32)]) -> Vec<(u64, u64, u32)> {
-    if curve.len() <= 2 {
-        return curve.to_vec();
-    }
-    let mut out = Vec::with_capacity(curve.len());
-    out.push(curve[0]);
-    for w in curve.windows(3) {
-        let d2 = |a: u64, b: u64, c: u64| (c as i128) - 2 * (b as i128) + (a as i128);
-        if d2(w[0].0, w[1].0, w[2].0) != 0 || d2(w[0].1, w[1].1, w[2].1) != 0 {
-            out.push(w[1]);
+fn second_difference(a: (u64, u64, u32), b: (u64, u64, u32), c: (u64, u64, u32)) -> bool {
+    let d2 = |a: u64, b: u64, c: u64| (c as i128) - 2 * (b as i128) + (a as i128);
+    d2(a.0, b.0, c.0) != 0 || d2(a.1, b.1, c.1) != 0
+}
+
+/// The kept ROC points, folded into the trapezoidal AUC (from roc_curve's prepended (0, 0))
+/// and the first point with TPR > 0.95.
+struct Roc {
+    np: u64,
+    nn: u64,
+    auc: Sum,
+    last: (f64, f64),
+    fpr95: Option<(f64, u32)>,
+}
+
+impl Roc {
+    fn keep(&mut self, (fp, tp, t): (u64, u64, u32)) {
+        if self.nn == 0 {
+            return;
         }
+        let (f, r) = (fp as f64 / self.nn as f64, tp as f64 / self.np as f64);
+        let (pf, pt) = self.last;
+        self.auc.add((f - pf) * (r + pt) / 2.0);
+        if self.fpr95.is_none() && r > 0.95 {
+            self.fpr95 = Some((f, t));
+        }
+        self.last = (f, r);
     }
-    out.push(*curve.last().unwrap());
-    out
 }
 
 #[cfg(test)]
