@@ -13,5 +13,6 @@ pub mod mesh;
 pub mod modelnet;
 pub mod score;
 pub mod synth;
+pub mod viz;
 
 pub use error::{Error, Result};

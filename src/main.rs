@@ -16,6 +16,7 @@ enum Command {
     Generate(cmd::generate::Args),
     Score(cmd::score::Args),
     Demo(cmd::demo::Args),
+    Visualize(cmd::visualize::Args),
     /// Time generate and score against the NumPy references.
     Bench(cmd::bench::Args),
 }
@@ -27,6 +28,7 @@ fn main() {
         Command::Generate(a) => cmd::generate::run(a),
         Command::Score(a) => cmd::score::run(a),
         Command::Demo(a) => cmd::demo::run(a),
+        Command::Visualize(a) => cmd::visualize::run(a),
         Command::Bench(a) => cmd::bench::run(a),
     };
     if let Err(e) = result {

@@ -34,6 +34,11 @@ pub struct Args {
     /// Only the first N scans of the list.
     #[arg(long)]
     limit: Option<usize>,
+    /// Also record the output scans (every --rrd-every-th) to this Rerun file.
+    #[arg(long)]
+    rrd: Option<PathBuf>,
+    #[arg(long, default_value_t = 10)]
+    rrd_every: usize,
     /// Comma-separated sequences to use instead of the manifest's list.
     #[arg(long, value_delimiter = ',')]
     sequences: Option<Vec<String>>,
@@ -41,6 +46,7 @@ pub struct Args {
 
 pub fn run(args: Args) -> lidar_ood::Result<()> {
     let manifest = Manifest::load(&args.manifest)?;
+    let (rrd, rrd_every, modelnet) = (args.rrd.clone(), args.rrd_every, args.modelnet.clone());
     let mut opts = Options {
         manifest,
         split: args.split,
@@ -80,5 +86,25 @@ pub fn run(args: Args) -> lidar_ood::Result<()> {
         summary.seconds,
         if summary.finalized { String::new() } else { format!("; {} scans of other shards still missing, not finalized", summary.missing_scans) }
     );
+    if let Some(rrd) = rrd {
+        if summary.finalized {
+            let n = lidar_ood::viz::record(&lidar_ood::viz::RecordOptions {
+                dataset: &opts.out,
+                range: None,
+                every: rrd_every,
+                predictions: None,
+                modelnet: Some(&modelnet),
+                rrd: Some(&rrd),
+                manifest: None,
+            })?;
+            println!(
+                "recorded {n} scans to {} (open it with: rerun {})",
+                rrd.display(),
+                rrd.display()
+            );
+        } else {
+            println!("not recording: the dataset is not finalized until every shard is done");
+        }
+    }
     Ok(())
 }

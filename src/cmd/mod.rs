@@ -5,6 +5,7 @@ pub mod demo;
 pub mod generate;
 pub mod inspect;
 pub mod score;
+pub mod visualize;
 
 /// Run `f` on a rayon pool of `jobs` threads (all cores when None).
 pub fn with_jobs<T: Send>(

@@ -74,7 +74,8 @@ impl MeshCache {
     }
 }
 
-fn prepare(path: &PathBuf, root: &std::path::Path) -> Result<PreparedMesh> {
+/// Read and normalise one model (as `MeshCache` does on first use).
+pub fn prepare(path: &PathBuf, root: &std::path::Path) -> Result<PreparedMesh> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let sha256 = hex(&Sha256::digest(&bytes));
     let loaded = if path

@@ -1,0 +1,425 @@
+//! Rerun recordings of scans, inserted objects and predictions (`lidar-ood visualize`,
+//! `generate --rrd`).
+//!
+//! Recordings are built in memory and written atomically, so a failed run never leaves a
+//! truncated `.rrd`. Log time is disabled: two recordings of the same input hold the same data.
+
+use std::path::{Path, PathBuf};
+
+use rerun::{RecordingStream, RecordingStreamBuilder};
+
+use crate::error::{Error, Result};
+use crate::generate::models::prepare;
+use crate::generate::place::Pose;
+use crate::generate::project::Projection;
+use crate::generate::sample::place_vertices;
+use crate::io::{write_atomic_bytes, Label, Point};
+use crate::manifest::LabelTable;
+
+/// An inserted object as `insertions.jsonl` describes it.
+#[derive(Debug, Clone)]
+pub struct ObjectView {
+    pub class: String,
+    pub model: String,
+    pub points: usize,
+    pub pose: Pose,
+    pub half_extent: [f64; 2],
+    pub height: f64,
+}
+
+impl ObjectView {
+    /// Read the objects of one `insertions.jsonl` line.
+    pub fn from_insertion(line: &serde_json::Value) -> Vec<ObjectView> {
+        let f = |v: &serde_json::Value| v.as_f64().unwrap_or(0.0);
+        line["objects"]
+            .as_array()
+            .map(|objs| {
+                objs.iter()
+                    .map(|o| ObjectView {
+                        class: o["class"].as_str().unwrap_or("?").to_string(),
+                        model: o["model"].as_str().unwrap_or("?").to_string(),
+                        points: o["points"].as_u64().unwrap_or(0) as usize,
+                        pose: Pose {
+                            x: f(&o["pose"]["x"]),
+                            y: f(&o["pose"]["y"]),
+                            z: f(&o["pose"]["z"]),
+                            yaw: f(&o["pose"]["yaw"]),
+                            scale: f(&o["scale"]),
+                        },
+                        half_extent: [f(&o["half_extent_m"][0]), f(&o["half_extent_m"][1])],
+                        height: f(&o["height_m"]),
+                    })
+                    .collect()
+            })
+            .unwrap_or_default()
+    }
+}
+
+/// What is known about one scan for the recording.
+pub struct ScanView<'a> {
+    pub key: &'a str,
+    pub points: &'a [Point],
+    pub labels: &'a [Label],
+    pub objects: &'a [ObjectView],
+    pub scores: Option<&'a [f32]>,
+    pub semantic: Option<&'a [Label]>,
+}
+
+enum Sink {
+    Memory(rerun::sink::MemorySinkStorage, PathBuf),
+    Viewer,
+}
+
+pub struct Recorder {
+    rec: RecordingStream,
+    sink: Sink,
+    projection: Projection,
+    modelnet: Option<PathBuf>,
+}
+
+fn rerun_err(e: impl std::fmt::Display) -> Error {
+    Error::usage(format!("rerun: {e}"))
+}
+
+impl Recorder {
+    /// A recording written to `rrd` by [`Recorder::finish`], or streamed to a spawned viewer.
+    pub fn new(
+        rrd: Option<&Path>,
+        labels: &LabelTable,
+        projection: Projection,
+        modelnet: Option<PathBuf>,
+        recording_id: &str,
+    ) -> Result<Self> {
+        let builder = RecordingStreamBuilder::new("lidar-ood")
+            .recording_id(recording_id.to_string())
+            .send_properties(false);
+        let (rec, sink) = match rrd {
+            Some(p) => {
+                let (rec, storage) = builder.memory().map_err(rerun_err)?;
+                (rec, Sink::Memory(storage, p.to_path_buf()))
+            }
+            None => (builder.spawn().map_err(rerun_err)?, Sink::Viewer),
+        };
+        rec.set_log_time_enabled(false);
+        // Class names and colours for points, segmentation images and the legend.
+        let infos: Vec<rerun::AnnotationInfo> = labels
+            .labels
+            .iter()
+            .map(|l| {
+                (
+                    l.id,
+                    l.name.as_str(),
+                    rerun::Rgba32::from_rgb(l.color[0], l.color[1], l.color[2]),
+                )
+                    .into()
+            })
+            .collect();
+        rec.log_static("/", &rerun::AnnotationContext::new(infos))
+            .map_err(rerun_err)?;
+        rec.log_static("world", &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())
+            .map_err(rerun_err)?;
+        Ok(Recorder {
+            rec,
+            sink,
+            projection,
+            modelnet,
+        })
+    }
+
+    /// One timeline step of the `scan` sequence.
+    pub fn log_scan(&self, step: i64, scan: &ScanView) -> Result<()> {
+        let rec = &self.rec;
+        let e = rerun_err;
+        rec.set_time_sequence("scan", step);
+        rec.log("scan_id", &rerun::TextDocument::new(scan.key))
+            .map_err(e)?;
+        let xyz: Vec<[f32; 3]> = scan.points.iter().map(|p| [p[0], p[1], p[2]]).collect();
+        let class_ids: Vec<u16> = scan.labels.iter().map(|l| l.semantic()).collect();
+        rec.log(
+            "world/scan",
+            &rerun::Points3D::new(xyz.iter().copied())
+                .with_class_ids(class_ids.iter().copied())
+                .with_radii([0.03f32]),
+        )
+        .map_err(e)?;
+        if let Some(scores) = scan.scores {
+            let (lo, hi) = scores
+                .iter()
+                .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &s| {
+                    (a.min(s), b.max(s))
+                });
+            let span = if hi > lo { hi - lo } else { 1.0 };
+            let colors = scores.iter().map(|&s| {
+                let [r, g, b] = plasma(((s - lo) / span) as f64);
+                rerun::Color::from_rgb(r, g, b)
+            });
+            rec.log(
+                "world/scores",
+                &rerun::Points3D::new(xyz.iter().copied())
+                    .with_colors(colors)
+                    .with_radii([0.03f32]),
+            )
+            .map_err(e)?;
+        }
+        if let Some(sem) = scan.semantic {
+            rec.log(
+                "world/semantic_prediction",
+                &rerun::Points3D::new(xyz.iter().copied())
+                    .with_class_ids(sem.iter().map(|l| l.semantic()))
+                    .with_radii([0.03f32]),
+            )
+            .map_err(e)?;
+        }
+        // Inserted objects: oriented boxes with a label, and the placed CAD mesh.
+        let centers = scan.objects.iter().map(|o| {
+            [
+                o.pose.x as f32,
+                o.pose.y as f32,
+                (o.pose.z + o.height / 2.0) as f32,
+            ]
+        });
+        let halves = scan.objects.iter().map(|o| {
+            [
+                o.half_extent[0] as f32,
+                o.half_extent[1] as f32,
+                (o.height / 2.0) as f32,
+            ]
+        });
+        let rotations = scan.objects.iter().map(|o| {
+            rerun::RotationAxisAngle::new(
+                [0.0f32, 0.0, 1.0],
+                rerun::Angle::from_radians(o.pose.yaw as f32),
+            )
+        });
+        let names: Vec<String> = scan
+            .objects
+            .iter()
+            .map(|o| format!("{} {} ({} points)", o.class, o.model, o.points))
+            .collect();
+        rec.log(
+            "world/objects",
+            &rerun::Boxes3D::from_centers_and_half_sizes(centers, halves)
+                .with_rotation_axis_angles(rotations)
+                .with_labels(names.iter().map(String::as_str)),
+        )
+        .map_err(e)?;
+        if let Some(root) = &self.modelnet {
+            let mut placed = Vec::new();
+            for (k, o) in scan.objects.iter().enumerate() {
+                let path = root.join(&o.model);
+                let mesh = prepare(&path, root)?;
+                place_vertices(&mesh.mesh.vertices, &o.pose, &mut placed);
+                let v = placed
+                    .iter()
+                    .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]);
+                rec.log(
+                    format!("world/objects/mesh_{k}"),
+                    &rerun::Mesh3D::new(v)
+                        .with_triangle_indices(mesh.mesh.triangles.iter().copied()),
+                )
+                .map_err(e)?;
+            }
+        }
+        // The range image, like the paper's intensity figure.
+        let (h, w) = (self.projection.h, self.projection.w);
+        let mut range = vec![0f32; h * w];
+        let mut intensity = vec![0f32; h * w];
+        let mut seg = vec![0u16; h * w];
+        for (p, l) in scan.points.iter().zip(scan.labels) {
+            let (c, r) = self.projection.cell_of_point(p);
+            if range[c] == 0.0 || (r as f32) < range[c] {
+                range[c] = r as f32;
+                intensity[c] = p[3];
+                seg[c] = l.semantic();
+            }
+        }
+        let res = [w as u32, h as u32];
+        rec.log(
+            "range_image/range",
+            &rerun::DepthImage::from_data_type_and_bytes(
+                bytemuck::cast_slice::<f32, u8>(&range).to_vec(),
+                res,
+                rerun::ChannelDatatype::F32,
+            )
+            .with_meter(1.0),
+        )
+        .map_err(e)?;
+        rec.log(
+            "range_image/intensity",
+            &rerun::Image::from_elements(&intensity, res, rerun::ColorModel::L),
+        )
+        .map_err(e)?;
+        rec.log(
+            "range_image/labels",
+            &rerun::SegmentationImage::new(
+                bytemuck::cast_slice::<u16, u8>(&seg).to_vec(),
+                rerun::components::ImageFormat::segmentation(res, rerun::ChannelDatatype::U16),
+            ),
+        )
+        .map_err(e)?;
+        Ok(())
+    }
+
+    /// Flush; a file recording is written atomically now.
+    pub fn finish(self) -> Result<()> {
+        self.rec.flush_blocking().map_err(rerun_err)?;
+        match self.sink {
+            Sink::Memory(storage, path) => {
+                let bytes = storage.drain_as_bytes().map_err(rerun_err)?;
+                write_atomic_bytes(&path, &bytes)
+            }
+            Sink::Viewer => Ok(()),
+        }
+    }
+}
+
+/// Matplotlib's plasma colormap (9 stops, linear in between), t in [0, 1].
+pub fn plasma(t: f64) -> [u8; 3] {
+    const STOPS: [[f64; 3]; 9] = [
+        [13.0, 8.0, 135.0],
+        [75.0, 3.0, 161.0],
+        [125.0, 3.0, 168.0],
+        [168.0, 34.0, 150.0],
+        [203.0, 70.0, 121.0],
+        [229.0, 107.0, 93.0],
+        [248.0, 148.0, 65.0],
+        [253.0, 195.0, 40.0],
+        [240.0, 249.0, 33.0],
+    ];
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    } * 8.0;
+    let (k, f) = ((t.floor() as usize).min(7), t - (t.floor()).min(7.0));
+    let c = |i: usize| STOPS[k][i] + (STOPS[k + 1][i] - STOPS[k][i]) * f;
+    [c(0) as u8, c(1) as u8, c(2) as u8]
+}
+
+/// What to record from a dataset folder.
+pub struct RecordOptions<'a> {
+    pub dataset: &'a Path,
+    /// Inclusive range of scan keys (`08/000100`, `08/000140`), or all scans.
+    pub range: Option<(String, String)>,
+    /// Record every n-th scan of the range (1 = all).
+    pub every: usize,
+    pub predictions: Option<&'a Path>,
+    /// ModelNet root, to show the placed meshes.
+    pub modelnet: Option<&'a Path>,
+    /// `.rrd` file, or None to spawn a viewer.
+    pub rrd: Option<&'a Path>,
+    /// Manifest for datasets without a dataset.json.
+    pub manifest: Option<&'a crate::manifest::Manifest>,
+}
+
+/// Record scans of a dataset (with their insertions and, optionally, predictions).
+/// Returns how many scans were recorded.
+pub fn record(o: &RecordOptions) -> Result<usize> {
+    use crate::layout::list_scans;
+    use crate::manifest::{BaseLayout, ManifestFile};
+    let meta = o.dataset.join("dataset.json");
+    let (labels, sensor) = if meta.exists() {
+        let text = std::fs::read_to_string(&meta).map_err(|e| Error::io(&meta, e))?;
+        let v: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| Error::invalid(&meta, e.to_string()))?;
+        let labels: LabelTable = toml::from_str(v["label_table"].as_str().unwrap_or(""))
+            .map_err(|e| Error::invalid(&meta, format!("label_table: {e}")))?;
+        let m: ManifestFile = toml::from_str(v["manifest"].as_str().unwrap_or(""))
+            .map_err(|e| Error::invalid(&meta, format!("manifest: {e}")))?;
+        (labels, m.sensor)
+    } else {
+        let m = o
+            .manifest
+            .ok_or_else(|| Error::invalid(o.dataset, "no dataset.json here: pass --manifest"))?;
+        (m.labels.clone(), m.file.sensor)
+    };
+    let mut insertions = std::collections::BTreeMap::new();
+    if o.dataset.join("insertions.jsonl").exists() {
+        for line in crate::generate::read_insertions(o.dataset)? {
+            insertions.insert(
+                line["scan"].as_str().unwrap_or("").to_string(),
+                ObjectView::from_insertion(&line),
+            );
+        }
+    }
+    let mut scans = list_scans(o.dataset, BaseLayout::Semantickitti, None)?;
+    if let Some((a, b)) = &o.range {
+        scans.retain(|s| s.key() >= *a && s.key() <= *b);
+        if scans.is_empty() {
+            return Err(Error::invalid(o.dataset, format!("no scan in {a}..{b}")));
+        }
+    }
+    let scans: Vec<_> = scans.into_iter().step_by(o.every.max(1)).collect();
+    let methods = match o.predictions {
+        Some(p) => Some(crate::score::predictions::Method::new(p, None)?),
+        None => None,
+    };
+    let id = format!(
+        "lidar-ood:{}",
+        o.dataset
+            .file_name()
+            .map(|n| n.to_string_lossy())
+            .unwrap_or_default()
+    );
+    let recorder = Recorder::new(
+        o.rrd,
+        &labels,
+        Projection::new(&sensor),
+        o.modelnet.map(Path::to_path_buf),
+        &id,
+    )?;
+    for (step, s) in scans.iter().enumerate() {
+        let (points, lab) = crate::io::read_labeled_scan(&s.scan, &s.labels)?;
+        let (scores, semantic) = match &methods {
+            Some(m) => {
+                let scores =
+                    crate::score::predictions::read_scores(&m.score_path(s)?, points.len())?;
+                let sem = if m.has_semantics {
+                    let p = m.semantic_path(s);
+                    let sem = crate::io::read_labels(&p)?;
+                    if sem.len() != points.len() {
+                        return Err(Error::invalid(
+                            &p,
+                            format!(
+                                "{} semantic predictions but the scan has {} points",
+                                sem.len(),
+                                points.len()
+                            ),
+                        ));
+                    }
+                    Some(sem)
+                } else {
+                    None
+                };
+                (Some(scores), sem)
+            }
+            None => (None, None),
+        };
+        let key = s.key();
+        let objects = insertions.get(&key).cloned().unwrap_or_default();
+        recorder.log_scan(
+            step as i64,
+            &ScanView {
+                key: &key,
+                points: &points,
+                labels: &lab,
+                objects: &objects,
+                scores: scores.as_deref(),
+                semantic: semantic.as_deref(),
+            },
+        )?;
+    }
+    recorder.finish()?;
+    Ok(scans.len())
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn plasma_ends_and_monotone_red() {
+        assert_eq!(super::plasma(0.0), [13, 8, 135]);
+        assert_eq!(super::plasma(1.0), [240, 249, 33]);
+        assert_eq!(super::plasma(f64::NAN), [13, 8, 135]);
+        assert!(super::plasma(0.5)[0] > super::plasma(0.25)[0]);
+    }
+}
