@@ -111,9 +111,18 @@ pub fn run(args: Args) -> Result<()> {
         ("generate, single split (40 %)", &single, "0.4"),
     ] {
         let out = args.out.join("gen");
-        let time = |jobs| {
-            let opts = options(m, "single", &base, &modelnet, &out); // clears old output, untimed
-            secs(|| crate::cmd::with_jobs(Some(jobs), || generate::run(&opts).map(|_| ())))
+        // Best of two; the old output is cleared and flushed to disk first, untimed, so the
+        // kernel's write-back of earlier runs does not land in this one.
+        let time = |jobs| -> Result<f64> {
+            let mut best = f64::INFINITY;
+            for _ in 0..2 {
+                let opts = options(m, "single", &base, &modelnet, &out);
+                let _ = Command::new("sync").status();
+                best = best.min(secs(|| {
+                    crate::cmd::with_jobs(Some(jobs), || generate::run(&opts).map(|_| ()))
+                })?);
+            }
+            Ok(best)
         };
         let (t1, t2) = (time(1)?, time(2)?);
         let r = if reference.exists() {
@@ -145,7 +154,8 @@ pub fn run(args: Args) -> Result<()> {
         generate::run(&options(&single, "single", &base, &modelnet, &ds_dir)).map(|_| ())
     })?;
     let preds = args.out.join("pred-random");
-    if !preds.join("sequences").exists() {
+    let _ = std::fs::remove_dir_all(&preds); // the dataset may have changed since the last bench
+    {
         for (k, s) in list_scans(&ds_dir, BaseLayout::Semantickitti, None)?
             .iter()
             .enumerate()
@@ -169,6 +179,7 @@ pub fn run(args: Args) -> Result<()> {
     let labels = single.labels.clone();
     let mut ours = None;
     let mut score_once = |jobs| -> Result<f64> {
+        let _ = Command::new("sync").status();
         secs(|| {
             let ds = Dataset::open(&ds_dir, None, labels.clone())?;
             let methods = vec![Method::new(&preds, None)?];

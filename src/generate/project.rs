@@ -62,9 +62,12 @@ impl Projection {
         [range * ce * ca, range * ce * sa, range * se]
     }
 
-    /// The smaller of the two angular cell sizes (radians).
-    pub fn cell_angle(&self) -> f64 {
-        (std::f64::consts::TAU / self.w as f64).min(self.fov / self.h as f64)
+    /// Angular cell size (azimuth, elevation) in radians.
+    pub fn cell_size(&self) -> (f64, f64) {
+        (
+            std::f64::consts::TAU / self.w as f64,
+            self.fov / self.h as f64,
+        )
     }
 }
 

@@ -68,27 +68,37 @@ pub struct SurfaceSample {
     pub tri: u32,
 }
 
-/// Dense deterministic sampling of the placed mesh: each triangle gets a regular barycentric
-/// grid whose spacing is half the range-image cell size at the triangle's nearest corner, so
-/// every cell the triangle covers receives samples (PROTOCOL.md section 4).
+/// Dense deterministic sampling of the placed mesh (PROTOCOL.md section 4): each triangle gets
+/// a regular barycentric grid fine enough that no sub-triangle edge spans more than half a cell
+/// in azimuth or in elevation, judged from the corners' own angles. So every cell the triangle
+/// covers receives samples, while an edge along a beam costs nothing and a vertical face is
+/// not sampled at the (finer) azimuth pitch in elevation.
 pub fn sample_surface(
     placed: &[[f64; 3]],
     triangles: &[[u32; 3]],
-    cell_angle: f64,
+    (cell_az, cell_el): (f64, f64),
+    angles: &mut Vec<[f64; 2]>,
     out: &mut Vec<SurfaceSample>,
 ) {
+    use std::f64::consts::{PI, TAU};
     out.clear();
     const MAX_SUBDIV: usize = 400;
+    angles.clear();
+    angles.extend(
+        placed
+            .iter()
+            .map(|v| [v[1].atan2(v[0]), v[2].atan2(v[0].hypot(v[1]))]),
+    );
     for (ti, t) in triangles.iter().enumerate() {
         let [a, b, c] = t.map(|i| placed[i as usize]);
-        let d = [a, b, c]
-            .iter()
-            .map(|v| norm(*v))
-            .fold(f64::INFINITY, f64::min)
-            .max(0.5);
-        let spacing = 0.5 * d * cell_angle;
-        let edge = dist(a, b).max(dist(b, c)).max(dist(a, c));
-        let n = ((edge / spacing).ceil() as usize).clamp(1, MAX_SUBDIV);
+        let [ga, gb, gc] = t.map(|i| angles[i as usize]);
+        let span = |p: [f64; 2], q: [f64; 2]| {
+            let daz = (p[0] - q[0]).abs();
+            let daz = if daz > PI { TAU - daz } else { daz };
+            (daz / cell_az).max((p[1] - q[1]).abs() / cell_el)
+        };
+        let cells = span(ga, gb).max(span(gb, gc)).max(span(ga, gc));
+        let n = ((2.0 * cells).ceil() as usize).clamp(1, MAX_SUBDIV);
         let inv = 1.0 / n as f64;
         for i in 0..=n {
             for j in 0..=(n - i) {
@@ -121,24 +131,62 @@ pub fn norm(v: [f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
 
-fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
-    norm([a[0] - b[0], a[1] - b[1], a[2] - b[2]])
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
-    fn sampling_is_denser_than_cells() {
-        // A 1 m triangle 10 m away; cell angle 0.003 rad -> spacing 15 mm.
-        let placed = [[10.0, 0.0, 0.0], [10.0, 1.0, 0.0], [10.0, 0.0, 1.0]];
-        let mut out = Vec::new();
-        sample_surface(&placed, &[[0, 1, 2]], 0.003, &mut out);
-        let n = ((1.0f64.hypot(1.0)) / (0.5 * 10.0 * 0.003)).ceil() as usize;
-        assert_eq!(out.len(), (n + 1) * (n + 2) / 2);
-        assert!(out
+    fn every_covered_cell_receives_samples() {
+        use crate::generate::project::Projection;
+        use crate::manifest::Sensor;
+        use rand::{Rng, SeedableRng};
+        let proj = Projection::new(&Sensor {
+            beams: 64,
+            fov_up_deg: 3.0,
+            fov_down_deg: -25.0,
+            width: 2048,
+        });
+        // A slanted 1.5 m triangle 8 m away, and one seen almost edge-on.
+        let placed = [
+            [8.0, -0.5, -1.7],
+            [8.6, 0.9, -1.6],
+            [7.7, 0.2, -0.3],
+            [12.0, 2.0, -1.7],
+            [14.0, 2.05, -1.7],
+            [13.0, 2.02, -0.5],
+        ];
+        let tris = [[0, 1, 2], [3, 4, 5]];
+        let (mut angles, mut out) = (Vec::new(), Vec::new());
+        sample_surface(&placed, &tris, proj.cell_size(), &mut angles, &mut out);
+        let sampled: std::collections::BTreeSet<usize> = out
             .iter()
-            .all(|s| (s.p[0] - 10.0).abs() < 1e-12 && s.p[1] >= -1e-12 && s.p[2] >= -1e-12));
+            .map(|s| proj.cell(s.p[0], s.p[1], s.p[2]).0)
+            .collect();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let (mut hit, mut total) = (0, 0);
+        for t in tris {
+            let [a, b, c] = t.map(|i| placed[i as usize]);
+            for _ in 0..20_000 {
+                let (mut u, mut v): (f64, f64) = (rng.random(), rng.random());
+                if u + v > 1.0 {
+                    (u, v) = (1.0 - u, 1.0 - v);
+                }
+                let p: Vec<f64> = (0..3)
+                    .map(|k| a[k] + u * (b[k] - a[k]) + v * (c[k] - a[k]))
+                    .collect();
+                total += 1;
+                hit += sampled.contains(&proj.cell(p[0], p[1], p[2]).0) as usize;
+            }
+        }
+        // Only slivers at cell corners may escape a half-cell grid.
+        assert!(
+            hit as f64 >= 0.998 * total as f64,
+            "{hit}/{total} surface points in sampled cells"
+        );
+        assert!(
+            out.len() < 20_000,
+            "{} samples: far denser than needed",
+            out.len()
+        );
     }
 }

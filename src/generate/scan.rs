@@ -208,6 +208,7 @@ fn insert(
 #[derive(Default)]
 struct Scratch {
     placed: Vec<[f64; 3]>,
+    angles: Vec<[f64; 2]>,
     samples: Vec<SurfaceSample>,
 }
 
@@ -288,7 +289,8 @@ fn place_object(
             sample_surface(
                 &scratch.placed,
                 &mesh.mesh.triangles,
-                layer.projection().cell_angle(),
+                layer.projection().cell_size(),
+                &mut scratch.angles,
                 &mut scratch.samples,
             );
             layer.try_add(
