@@ -68,8 +68,24 @@ pub fn run(args: Args) -> lidar_ood::Result<()> {
         let report = score(&ds, &methods, Protocol::Stu)?;
         print!("\n{}", crate::cmd::score::table(&report));
     }
+    // A recording of some scans of the multi split, with the geometric baseline's scores.
+    let rrd = args.out.join("demo.rrd");
+    let n = lidar_ood::viz::record(&lidar_ood::viz::RecordOptions {
+        dataset: &args.out.join("semantickitti-ood-multi"),
+        range: None,
+        every: (args.scans / 5).max(1),
+        predictions: Some(&args.out.join("predictions/multi/height")),
+        modelnet: Some(&modelnet),
+        rrd: Some(&rrd),
+        manifest: None,
+    })?;
     println!(
-        "\ndone in {:.1} s; outputs in {}",
+        "\nRerun recording of {n} scans: {} (open it with: rerun {})",
+        rrd.display(),
+        rrd.display()
+    );
+    println!(
+        "done in {:.1} s; outputs in {}",
         t0.elapsed().as_secs_f64(),
         args.out.display()
     );

@@ -19,7 +19,7 @@ use crate::manifest::{BaseLayout, LabelTable};
 use curve::{key, point_metrics, sort_keys, PointMetrics, Pool};
 use miou::{Confusion, SemanticMetrics};
 use object::{match_scan, object_metrics, ObjectCounts, ObjectMetrics};
-use predictions::{read_scores, Method};
+use predictions::{check_score_count, read_scores, Method};
 
 pub const MIN_RANGE_M: f32 = 2.5;
 pub const MAX_RANGE_M: f32 = 50.0;
@@ -245,7 +245,13 @@ fn score_scan(
 
     let mut out = Vec::with_capacity(methods.len());
     for m in methods {
-        let scores = read_scores(&m.score_path(s)?, points.len())?;
+        let path = m.score_path(s)?;
+        let scores = if scored {
+            read_scores(&path, points.len())?
+        } else {
+            check_score_count(&path, points.len())?;
+            Vec::new()
+        };
         let mut bins: Vec<Pool> = vec![Pool::default(); RANGE_BINS.len()];
         let mut objects = None;
         if scored {

@@ -150,6 +150,29 @@ impl Method {
     }
 }
 
+/// Check that a score file of a scan that is not scored (the STU 5-point rule) holds one score
+/// per point, without parsing it: raw files by size, text files by counting lines. Anything
+/// unusual (blank lines, a count off) falls back to the full parse, which names the fault.
+pub fn check_score_count(path: &Path, points: usize) -> Result<()> {
+    if path.extension().and_then(|e| e.to_str()) == Some("bin") {
+        let size = std::fs::metadata(path)
+            .map_err(|e| Error::io(path, e))?
+            .len() as usize;
+        if size == 4 * points {
+            return Ok(());
+        }
+    } else {
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let newlines = bytes.iter().filter(|&&b| b == b'\n').count();
+        let lines = newlines + (bytes.last().is_some_and(|&b| b != b'\n')) as usize;
+        let blank = bytes.first() == Some(&b'\n') || bytes.windows(2).any(|w| w == b"\n\n");
+        if lines == points && !blank {
+            return Ok(());
+        }
+    }
+    read_scores(path, points).map(|_| ())
+}
+
 /// Scores of one scan as float32 (as the STU script casts them), checked against the point count.
 pub fn read_scores(path: &Path, points: usize) -> Result<Vec<f32>> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;

@@ -45,7 +45,11 @@ pub fn write_base_dataset(
     scans: usize,
     seed: u64,
 ) -> Result<PathBuf> {
-    let seq_dir = root.join("sequences").join(&profile.sequence);
+    // nuscenes2kitti writes one folder per scene at the top; the others use sequences/.
+    let seq_dir = match profile.layout {
+        BaseLayout::SceneFolders => root.join(&profile.sequence),
+        _ => root.join("sequences").join(&profile.sequence),
+    };
     (0..scans).into_par_iter().try_for_each(|i| {
         let (points, labels) = synthetic_scan(profile, seed, i)?;
         let id = format!("{i:06}");

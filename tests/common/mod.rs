@@ -1,8 +1,14 @@
 #![allow(dead_code)]
 //! Shared helpers for the integration tests.
 
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+
+use lidar_ood::generate::place::Footprint;
+use lidar_ood::generate::project::Projection;
+use lidar_ood::io::{read_labeled_scan, Label};
+use lidar_ood::manifest::Manifest;
 
 /// `../shared/data/real` beside the checkout. Missing data skips a test, except under
 /// LIDAR_OOD_REQUIRE_REAL_DATA=1 (CI), where it fails it.
@@ -113,4 +119,193 @@ pub fn real_class_manifest(dir: &Path, fraction: f64) -> PathBuf {
 
 pub fn read_f32x4(p: &Path) -> Vec<[f32; 4]> {
     lidar_ood::io::read_scan(p).unwrap()
+}
+
+/// Check every protocol invariant of one generated scan against its base scan.
+pub fn check_scan(
+    m: &Manifest,
+    split: &str,
+    base: (&Path, &Path),
+    out: (&Path, &Path),
+    line: &serde_json::Value,
+) -> usize {
+    let (bp, bl) = read_labeled_scan(base.0, base.1).unwrap();
+    let (op, ol) = read_labeled_scan(out.0, out.1).unwrap();
+    let anomaly = m.file.anomaly_label;
+    let proj = Projection::new(&m.file.sensor);
+    let objects = line["objects"].as_array().unwrap();
+    let n_obj: usize = objects
+        .iter()
+        .map(|o| o["points"].as_u64().unwrap() as usize)
+        .sum();
+    let n_keep = op.len() - n_obj;
+    // Object points come last and carry the anomaly label; nothing before them does.
+    assert!(ol[..n_keep].iter().all(|l| l.semantic() != anomaly));
+    assert!(ol[n_keep..].iter().all(|l| l.semantic() == anomaly));
+    // Surviving scan points: the base points in order, byte for byte, with their labels.
+    let mut removed = vec![true; bp.len()];
+    let mut j = 0;
+    for (p, l) in op[..n_keep].iter().zip(&ol[..n_keep]) {
+        while j < bp.len() && (bp[j].map(f32::to_bits) != p.map(f32::to_bits) || bl[j] != *l) {
+            j += 1;
+        }
+        assert!(
+            j < bp.len(),
+            "output point {p:?} is not a base point in order"
+        );
+        removed[j] = false;
+        j += 1;
+    }
+    // Fresh instance ids, one per object, above every base instance.
+    let max_inst = bl.iter().map(|l| l.instance()).max().unwrap_or(0);
+    let mut start = n_keep;
+    let mut object_cells: BTreeMap<usize, f64> = BTreeMap::new();
+    let (imin, imax) = bp
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), p| {
+            (a.min(p[3]), b.max(p[3]))
+        });
+    let mut seen_inst = BTreeSet::new();
+    for o in objects {
+        let n = o["points"].as_u64().unwrap() as usize;
+        assert!(
+            n >= m.file.placement.min_visible_points
+                || n + 2 >= m.file.placement.min_visible_points
+        );
+        let inst = o["instance"].as_u64().unwrap() as u16;
+        assert!(inst > max_inst && seen_inst.insert(inst));
+        let class = m
+            .classes
+            .get(o["class"].as_str().unwrap())
+            .expect("a table class");
+        let size = o["size_m"].as_f64().unwrap();
+        assert!(
+            size >= class.size_m[0] && size <= class.size_m[1],
+            "{} size {size}",
+            class.name
+        );
+        let mut last_cell = None;
+        for k in start..start + n {
+            assert_eq!(ol[k], Label::new(anomaly, inst));
+            let p = op[k];
+            let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
+            assert!(
+                x.hypot(y) <= m.file.placement.radius_m,
+                "object point beyond the radius"
+            );
+            assert!(
+                p[3] >= imin.max(0.0) && p[3] <= imax,
+                "intensity {} outside the scan's {imin}..{imax}",
+                p[3]
+            );
+            let (cell, r) = proj.cell(x, y, z);
+            // On the beam of its cell: re-projecting the cell at the point's range gives the point.
+            let q = proj.reproject(cell, r);
+            assert!(
+                (q[0] - x).abs() + (q[1] - y).abs() + (q[2] - z).abs() < 1e-5 * r.max(1.0),
+                "off-beam point {p:?}"
+            );
+            assert!(
+                object_cells.insert(cell, r).is_none(),
+                "two object points in one cell"
+            );
+            assert!(
+                last_cell.is_none_or(|c| c < cell),
+                "object points not in row-major cell order"
+            );
+            last_cell = Some(cell);
+        }
+        // Stands on allowed surface, clear of everything else.
+        let fp = Footprint {
+            cx: o["pose"]["x"].as_f64().unwrap(),
+            cy: o["pose"]["y"].as_f64().unwrap(),
+            yaw: o["pose"]["yaw"].as_f64().unwrap(),
+            hx: o["half_extent_m"][0].as_f64().unwrap(),
+            hy: o["half_extent_m"][1].as_f64().unwrap(),
+            height: o["height_m"].as_f64().unwrap(),
+        };
+        let g: Vec<f64> = o["ground"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let surfaces = &m.split(split).unwrap().surfaces;
+        let allowed_learning: Vec<usize> = surfaces.iter().map(|&s| m.labels.learning(s)).collect();
+        let mut under = 0;
+        for (p, l) in bp.iter().zip(&bl) {
+            let (lx, ly) = fp.local(p[0] as f64, p[1] as f64);
+            if lx.abs() > fp.hx || ly.abs() > fp.hy {
+                continue;
+            }
+            let h = p[2] as f64 - (g[0] * p[0] as f64 + g[1] * p[1] as f64 + g[2]);
+            if h >= -0.1 && h <= fp.height {
+                let ok = surfaces.contains(&l.semantic())
+                    || allowed_learning.contains(&m.labels.learning(l.semantic()));
+                assert!(
+                    ok,
+                    "scan point of class {} inside the object's box",
+                    l.semantic()
+                );
+                under += (h < 0.1) as usize;
+            }
+        }
+        let _ = under;
+        start += n;
+    }
+    for (a, oa) in objects.iter().enumerate() {
+        for ob in &objects[a + 1..] {
+            let f = |o: &serde_json::Value| Footprint {
+                cx: o["pose"]["x"].as_f64().unwrap(),
+                cy: o["pose"]["y"].as_f64().unwrap(),
+                yaw: o["pose"]["yaw"].as_f64().unwrap(),
+                hx: o["half_extent_m"][0].as_f64().unwrap(),
+                hy: o["half_extent_m"][1].as_f64().unwrap(),
+                height: 0.0,
+            };
+            assert!(!f(oa).overlaps(&f(ob), 0.0), "object footprints overlap");
+        }
+    }
+    // Occlusion: a base point is removed exactly when an object won its cell, and then it
+    // lies behind the object point.
+    for (k, p) in bp.iter().enumerate() {
+        let (cell, r) = proj.cell_of_point(p);
+        match object_cells.get(&cell) {
+            Some(&obj_r) => {
+                assert!(removed[k], "scan point kept in an object-won cell");
+                assert!(
+                    r + 1e-4 >= obj_r,
+                    "removed scan point at {r} was in front of the object at {obj_r}"
+                );
+            }
+            None => assert!(!removed[k], "scan point removed outside the object's cells"),
+        }
+    }
+    objects.len()
+}
+
+pub fn check_dataset(m: &Manifest, split: &str, base_root: &Path, out: &Path) -> usize {
+    let lines = lidar_ood::generate::read_insertions(out).unwrap();
+    let mut total = 0;
+    for line in &lines {
+        let key = line["scan"].as_str().unwrap();
+        let (seq, id) = key.split_once('/').unwrap();
+        let b = base_root.join("sequences").join(seq);
+        let b = if b.is_dir() { b } else { base_root.join(seq) }; // scene folders
+        let o = out.join("sequences").join(seq);
+        total += check_scan(
+            m,
+            split,
+            (
+                &b.join(format!("velodyne/{id}.bin")),
+                &b.join(format!("labels/{id}.label")),
+            ),
+            (
+                &o.join(format!("velodyne/{id}.bin")),
+                &o.join(format!("labels/{id}.label")),
+            ),
+            line,
+        );
+    }
+    total
 }

@@ -1,0 +1,100 @@
+//! The built-in synthetic world end to end: `demo`, and the three synthetic sensors through
+//! `generate` with the real manifests.
+
+mod common;
+
+use common::*;
+use lidar_ood::manifest::Manifest;
+use lidar_ood::synth::{meshes::write_modelnet_tree, write_base_dataset, SensorProfile};
+
+#[test]
+fn demo_outputs_pass_the_generator_and_scorer_checks() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demo");
+    let text = run_ok(&["demo", "--out", s(&out), "--scans", "15"]);
+    for needle in [
+        "SemanticKITTI-OoD single",
+        "SemanticKITTI-OoD multi",
+        "random",
+        "height",
+        "objects/scan",
+        "AUROC",
+        "Rerun recording",
+    ] {
+        assert!(
+            text.contains(needle),
+            "demo output lacks {needle:?}:\n{text}"
+        );
+    }
+    let m = Manifest::load("semantickitti-ood").unwrap();
+    let mut placed = 0;
+    for split in ["single", "multi"] {
+        placed += check_dataset(
+            &m,
+            split,
+            &out.join("base"),
+            &out.join(format!("semantickitti-ood-{split}")),
+        );
+    }
+    assert!(placed >= 3, "{placed} objects in the demo");
+    assert!(out.join("demo.rrd").metadata().unwrap().len() > 1000);
+}
+
+#[test]
+fn synthetic_poss_and_nuscenes_run_through_their_manifests() {
+    let dir = tempfile::tempdir().unwrap();
+    let modelnet = dir.path().join("modelnet");
+    let classes: Vec<String> = lidar_ood::manifest::ClassTable::builtin()
+        .classes
+        .iter()
+        .map(|c| c.name.clone())
+        .collect();
+    write_modelnet_tree(&modelnet, &classes, 1).unwrap();
+    for (sensor, manifest, extra, beams) in [
+        ("semanticposs", "semanticposs-ood", None, 40usize),
+        ("nuscenes", "nuscenes-ood", Some("scene-0003"), 32),
+    ] {
+        let profile = SensorProfile::builtin(sensor).unwrap();
+        assert_eq!(profile.elevations_deg().len(), beams);
+        let base = dir.path().join(sensor);
+        write_base_dataset(&base, &profile, 6, 4).unwrap();
+        let out = dir.path().join(format!("{sensor}-out"));
+        let mut args = vec![
+            "generate",
+            "--manifest",
+            manifest,
+            "--split",
+            "multi",
+            "--base",
+            s(&base),
+            "--modelnet",
+            s(&modelnet),
+            "--out",
+            s(&out),
+            "--seed",
+            "5",
+        ];
+        if let Some(seq) = extra {
+            args.extend(["--sequences", seq]);
+        }
+        let summary = run_ok(&args);
+        assert!(summary.contains("6 scans"), "{summary}");
+        let m = Manifest::load(manifest).unwrap();
+        let placed = check_dataset(&m, "multi", &base, &out);
+        assert!(placed >= 1, "{sensor}: no object placed in 6 multi scans");
+        let ds: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("dataset.json")).unwrap())
+                .unwrap();
+        assert_eq!(ds["anomaly_label"], m.file.anomaly_label);
+    }
+    // The nuScenes anomaly is 100, not 2 (which is human.pedestrian.adult there).
+    assert_eq!(
+        Manifest::load("nuscenes-ood").unwrap().file.anomaly_label,
+        100
+    );
+    // The POSS base carries its tag folder, so the layout is recognised.
+    assert_eq!(
+        lidar_ood::layout::detect_layout(&dir.path().join("semanticposs")),
+        lidar_ood::manifest::BaseLayout::Semanticposs
+    );
+}
