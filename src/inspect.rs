@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::io::{read_labels, read_nuscenes_sweep, read_scan, Label, Point};
+use crate::io::{read_labels, read_labels_for, read_nuscenes_sweep, read_scan, Label, Point};
 use crate::layout;
 use crate::manifest::LabelTable;
 use crate::mesh::{load_mesh, Repairs};
@@ -105,18 +105,7 @@ pub fn inspect(path: &Path, table: &LabelTable) -> Result<Summary> {
             let mut s = summarize_points(path, &pts);
             let label_path = sibling_labels(path);
             if let Some(lp) = label_path.filter(|p| p.exists()) {
-                let labels = read_labels(&lp)?;
-                if labels.len() != pts.len() {
-                    return Err(Error::invalid(
-                        &lp,
-                        format!(
-                            "{} labels but the scan {} has {} points",
-                            labels.len(),
-                            path.display(),
-                            pts.len()
-                        ),
-                    ));
-                }
+                let labels = read_labels_for(&lp, "labels", path, pts.len())?;
                 s.labels = Some(summarize_labels(&lp, &labels, table));
             }
             Ok(Summary::Scan(s))

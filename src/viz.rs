@@ -376,17 +376,12 @@ pub fn record(o: &RecordOptions) -> Result<usize> {
                     crate::score::predictions::read_scores(&m.score_path(s)?, points.len())?;
                 let sem = if m.has_semantics {
                     let p = m.semantic_path(s);
-                    let sem = crate::io::read_labels(&p)?;
-                    if sem.len() != points.len() {
-                        return Err(Error::invalid(
-                            &p,
-                            format!(
-                                "{} semantic predictions but the scan has {} points",
-                                sem.len(),
-                                points.len()
-                            ),
-                        ));
-                    }
+                    let sem = crate::io::read_labels_for(
+                        &p,
+                        "semantic predictions",
+                        &s.scan,
+                        points.len(),
+                    )?;
                     Some(sem)
                 } else {
                     None

@@ -102,22 +102,28 @@ pub fn read_labels(path: &Path) -> Result<Vec<Label>> {
     }
 }
 
-/// Read a scan and its labels, checking that they describe the same points.
-pub fn read_labeled_scan(scan: &Path, labels: &Path) -> Result<(Vec<Point>, Vec<Label>)> {
-    let points = read_scan(scan)?;
-    let labels_v = read_labels(labels)?;
-    if points.len() != labels_v.len() {
+/// Read a label-format file that must hold one entry per point of `scan` (`what` names it in
+/// the error: "labels", "instance labels", "semantic predictions").
+pub fn read_labels_for(path: &Path, what: &str, scan: &Path, points: usize) -> Result<Vec<Label>> {
+    let labels = read_labels(path)?;
+    if labels.len() != points {
         return Err(Error::invalid(
-            labels,
+            path,
             format!(
-                "{} labels but the scan {} has {} points",
-                labels_v.len(),
-                scan.display(),
-                points.len()
+                "{} {what} but the scan {} has {points} points",
+                labels.len(),
+                scan.display()
             ),
         ));
     }
-    Ok((points, labels_v))
+    Ok(labels)
+}
+
+/// Read a scan and its labels, checking that they describe the same points.
+pub fn read_labeled_scan(scan: &Path, labels: &Path) -> Result<(Vec<Point>, Vec<Label>)> {
+    let points = read_scan(scan)?;
+    let labels = read_labels_for(labels, "labels", scan, points.len())?;
+    Ok((points, labels))
 }
 
 // The file formats are little-endian; on such hosts the in-memory layout is the file layout.

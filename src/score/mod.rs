@@ -12,7 +12,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::io::{read_labeled_scan, read_labels, Label, Point};
+use crate::io::{read_labeled_scan, read_labels_for, Label, Point};
 use crate::layout::{list_scans, ScanRef};
 use crate::manifest::{BaseLayout, LabelTable};
 
@@ -268,17 +268,7 @@ fn score_scan(
             }
         }
         if let Some(p) = m.instance_path(s) {
-            let pred = read_labels(&p)?;
-            if pred.len() != points.len() {
-                return Err(Error::invalid(
-                    &p,
-                    format!(
-                        "{} instance labels but the scan has {} points",
-                        pred.len(),
-                        points.len()
-                    ),
-                ));
-            }
+            let pred = read_labels_for(&p, "instance labels", &s.scan, points.len())?;
             if scored {
                 let idx: Vec<usize> = (0..points.len()).filter(|&k| evaluated(k)).collect();
                 let ga: Vec<bool> = idx.iter().map(|&k| anomaly(&labels[k])).collect();
@@ -292,17 +282,7 @@ fn score_scan(
         }
         let confusion = if m.has_semantics {
             let p = m.semantic_path(s);
-            let pred = read_labels(&p)?;
-            if pred.len() != points.len() {
-                return Err(Error::invalid(
-                    &p,
-                    format!(
-                        "{} semantic predictions but the scan has {} points",
-                        pred.len(),
-                        points.len()
-                    ),
-                ));
-            }
+            let pred = read_labels_for(&p, "semantic predictions", &s.scan, points.len())?;
             let mut c = Confusion::new(n_learning);
             for (pl, gl) in pred.iter().zip(&labels) {
                 c.add(

@@ -26,22 +26,15 @@ impl Builder {
 
     /// Closed axis-aligned box.
     pub fn cuboid(&mut self, lo: [f64; 3], hi: [f64; 3], tag: u8) {
-        let v = |x: usize, y: usize, z: usize| {
-            [[lo[0], hi[0]][x], [lo[1], hi[1]][y], [lo[2], hi[2]][z]]
-        };
-        let i: Vec<u32> = (0..8)
-            .map(|k| self.vertex(v(k & 1, (k >> 1) & 1, (k >> 2) & 1)))
-            .collect();
-        for f in [
-            [0, 2, 3, 1],
-            [4, 5, 7, 6],
-            [0, 1, 5, 4],
-            [2, 6, 7, 3],
-            [0, 4, 6, 2],
-            [1, 3, 7, 5],
-        ] {
-            self.face(&f.map(|k| i[k]), tag);
-        }
+        let size = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
+        self.oriented_box(
+            lo[0] + size[0] / 2.0,
+            lo[1] + size[1] / 2.0,
+            lo[2],
+            size,
+            0.0,
+            tag,
+        );
     }
 
     /// Box of the given size rotated by `yaw` about z, standing at (x, y, z0).
