@@ -163,9 +163,10 @@ pub fn check_score_count(path: &Path, points: usize) -> Result<()> {
         }
     } else {
         let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        let newlines = bytes.iter().filter(|&&b| b == b'\n').count();
+        let newlines = memchr::memchr_iter(b'\n', &bytes).count();
         let lines = newlines + (bytes.last().is_some_and(|&b| b != b'\n')) as usize;
-        let blank = bytes.first() == Some(&b'\n') || bytes.windows(2).any(|w| w == b"\n\n");
+        let blank =
+            bytes.first() == Some(&b'\n') || memchr::memmem::find(&bytes, b"\n\n").is_some();
         if lines == points && !blank {
             return Ok(());
         }
