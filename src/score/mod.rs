@@ -179,18 +179,21 @@ pub fn score(ds: &Dataset, methods: &[Method], protocol: Protocol) -> Result<Rep
                 c.merge(pc);
             }
         }
-        let mut range_ap = Vec::new();
-        for (b, pool) in bins.iter_mut().enumerate() {
-            sort_keys(&mut pool.pos);
-            sort_keys(&mut pool.neg);
-            let pm = point_metrics(&[&pool.pos], &[&pool.neg]);
-            range_ap.push(RangeBin {
-                range_m: [RANGE_BINS[b].0, RANGE_BINS[b].1],
-                ap: pm.ap,
-                positives: pm.positives,
-                negatives: pm.negatives,
-            });
-        }
+        // Each bin's sort and curve is independent: spread them over the threads.
+        let range_ap: Vec<RangeBin> = bins
+            .par_iter_mut()
+            .enumerate()
+            .map(|(b, pool)| {
+                rayon::join(|| sort_keys(&mut pool.pos), || sort_keys(&mut pool.neg));
+                let pm = point_metrics(&[&pool.pos], &[&pool.neg]);
+                RangeBin {
+                    range_m: [RANGE_BINS[b].0, RANGE_BINS[b].1],
+                    ap: pm.ap,
+                    positives: pm.positives,
+                    negatives: pm.negatives,
+                }
+            })
+            .collect();
         let pos: Vec<&[u32]> = bins.iter().map(|b| b.pos.as_slice()).collect();
         let neg: Vec<&[u32]> = bins.iter().map(|b| b.neg.as_slice()).collect();
         let point = point_metrics(&pos, &neg);
