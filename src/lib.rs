@@ -9,6 +9,7 @@ pub mod inspect;
 pub mod io;
 pub mod layout;
 pub mod manifest;
+pub mod math;
 pub mod mesh;
 pub mod modelnet;
 pub mod score;

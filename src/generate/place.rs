@@ -10,6 +10,7 @@ use serde::Serialize;
 
 use crate::io::{Label, Point};
 use crate::manifest::{LabelTable, PlacementRules};
+use crate::math::{atan, hypot, sin_cos};
 
 /// Where and how an object stands: yaw about z, then scale, then translation.
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -36,7 +37,7 @@ pub struct Footprint {
 
 impl Footprint {
     pub fn corners(&self) -> [[f64; 2]; 4] {
-        let (s, c) = self.yaw.sin_cos();
+        let (s, c) = sin_cos(self.yaw);
         [(1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)].map(|(a, b)| {
             let (lx, ly) = (a * self.hx, b * self.hy);
             [self.cx + c * lx - s * ly, self.cy + s * lx + c * ly]
@@ -45,7 +46,7 @@ impl Footprint {
 
     /// Point in the footprint's frame.
     pub fn local(&self, x: f64, y: f64) -> (f64, f64) {
-        let (s, c) = self.yaw.sin_cos();
+        let (s, c) = sin_cos(self.yaw);
         let (dx, dy) = (x - self.cx, y - self.cy);
         (c * dx + s * dy, -s * dx + c * dy)
     }
@@ -60,7 +61,7 @@ impl Footprint {
         let (a, b) = (grow(self), grow(other));
         let (ca, cb) = (a.corners(), b.corners());
         for f in [&a, &b] {
-            let (s, c) = f.yaw.sin_cos();
+            let (s, c) = sin_cos(f.yaw);
             for axis in [[c, s], [-s, c]] {
                 let proj = |pts: &[[f64; 2]; 4]| {
                     pts.iter()
@@ -92,7 +93,7 @@ impl GroundPlane {
         self.a * x + self.b * y + self.c
     }
     pub fn slope_deg(&self) -> f64 {
-        self.a.hypot(self.b).atan().to_degrees()
+        atan(hypot(self.a, self.b)).to_degrees()
     }
 }
 
@@ -204,7 +205,9 @@ impl SurfaceGrid {
                     ((k / n) as f64 + 0.5) * cell - half,
                 );
                 let r2 = cx * cx + cy * cy;
-                has_allowed[k] && r2 >= rules.min_range_m.powi(2) && r2 <= rules.radius_m.powi(2)
+                has_allowed[k]
+                    && r2 >= rules.min_range_m * rules.min_range_m
+                    && r2 <= rules.radius_m * rules.radius_m
             })
             .map(|k| k as u32)
             .collect();
@@ -329,7 +332,7 @@ pub fn free_space(
     rules: &PlacementRules,
 ) -> Result<(), Rejection> {
     let m = rules.free_space_margin_m;
-    let reach = fp.hx.hypot(fp.hy) + m;
+    let reach = hypot(fp.hx, fp.hy) + m;
     let mut hit = false;
     grid.for_each_in_box(
         fp.cx - reach,

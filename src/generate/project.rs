@@ -2,6 +2,7 @@
 
 use crate::io::Point;
 use crate::manifest::Sensor;
+use crate::math::{asin, atan2, sin_cos};
 
 /// Geometry of the H x W range image.
 #[derive(Debug, Clone, Copy)]
@@ -27,13 +28,13 @@ impl Projection {
     #[inline]
     pub fn cell(&self, x: f64, y: f64, z: f64) -> (usize, f64) {
         let r = (x * x + y * y + z * z).sqrt();
-        let u = 0.5 * (1.0 - y.atan2(x) / std::f64::consts::PI) * self.w as f64;
+        let u = 0.5 * (1.0 - atan2(y, x) / std::f64::consts::PI) * self.w as f64;
         let s = if r > 0.0 {
             (z / r).clamp(-1.0, 1.0)
         } else {
             0.0
         };
-        let v = (1.0 - (s.asin() - self.fov_down) / self.fov) * self.h as f64;
+        let v = (1.0 - (asin(s) - self.fov_down) / self.fov) * self.h as f64;
         // floor, then clamp: the cast truncates, which differs from floor only on (-1, 0), and
         // that clamps to 0 either way; it saves a libm call (baseline x86-64 has no roundsd).
         let u = (u.max(0.0) as usize).min(self.w - 1);
@@ -57,8 +58,8 @@ impl Projection {
     /// The point at `range` along the beam of `cell`.
     pub fn reproject(&self, cell: usize, range: f64) -> [f64; 3] {
         let (el, az) = self.cell_angles(cell);
-        let (se, ce) = el.sin_cos();
-        let (sa, ca) = az.sin_cos();
+        let (se, ce) = sin_cos(el);
+        let (sa, ca) = sin_cos(az);
         [range * ce * ca, range * ce * sa, range * se]
     }
 
@@ -145,8 +146,10 @@ pub fn column_buckets(proj: &Projection) -> Vec<(u16, u16)> {
         .map(|u| {
             let az = |c: f64| std::f64::consts::PI * (1.0 - 2.0 * c / proj.w as f64);
             let (hi, lo) = (az(u as f64), az(u as f64 + 1.0));
-            let b0 = azimuth_bucket(lo.cos(), lo.sin());
-            let b1 = azimuth_bucket(hi.cos(), hi.sin());
+            let (s0, c0) = sin_cos(lo);
+            let (s1, c1) = sin_cos(hi);
+            let b0 = azimuth_bucket(c0, s0);
+            let b1 = azimuth_bucket(c1, s1);
             let first = (b0 + AZIMUTH_BUCKETS - 1) % AZIMUTH_BUCKETS;
             let span = (b1 + AZIMUTH_BUCKETS - b0) % AZIMUTH_BUCKETS + 2;
             (first as u16, span as u16)

@@ -5,6 +5,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::manifest::{ClassTable, SplitRules};
+use crate::math::{atan2, hypot, sin_cos};
 
 use super::models::MeshCache;
 use super::place::Pose;
@@ -87,7 +88,7 @@ pub fn sample_surface(
     angles.extend(
         placed
             .iter()
-            .map(|v| [v[1].atan2(v[0]), v[2].atan2(v[0].hypot(v[1]))]),
+            .map(|v| [atan2(v[1], v[0]), atan2(v[2], hypot(v[0], v[1]))]),
     );
     for (ti, t) in triangles.iter().enumerate() {
         let [a, b, c] = t.map(|i| placed[i as usize]);
@@ -120,7 +121,7 @@ pub fn sample_surface(
 /// Apply the placement to the prepared mesh vertices.
 pub fn place_vertices(vertices: &[[f64; 3]], pose: &Pose, out: &mut Vec<[f64; 3]>) {
     out.clear();
-    let (s, c) = pose.yaw.sin_cos();
+    let (s, c) = sin_cos(pose.yaw);
     out.extend(vertices.iter().map(|v| {
         let (x, y, z) = (v[0] * pose.scale, v[1] * pose.scale, v[2] * pose.scale);
         [c * x - s * y + pose.x, s * x + c * y + pose.y, z + pose.z]

@@ -7,6 +7,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::error::Result;
 use crate::io::{Label, Point};
 use crate::manifest::{ClassTable, PlacementRules, SplitRules};
+use crate::math::hypot;
 
 use super::label::{assemble, ObjectPoints};
 use super::models::{MeshCache, PreparedMesh};
@@ -143,7 +144,7 @@ fn insert(
         let (mut xyz, mut beams, mut normals) = (Vec::new(), Vec::new(), Vec::new());
         for (cell, range, normal) in layer.final_cells(k) {
             let p = proj.reproject(cell, range);
-            if p[0].hypot(p[1]) > ctx.rules.radius_m {
+            if hypot(p[0], p[1]) > ctx.rules.radius_m {
                 continue; // keep the whole object inside the radius, to the last point
             }
             xyz.push([p[0] as f32, p[1] as f32, p[2] as f32]);
@@ -252,7 +253,7 @@ fn place_object(
             if footprint
                 .corners()
                 .iter()
-                .any(|c| c[0].hypot(c[1]) > rules.radius_m)
+                .any(|c| hypot(c[0], c[1]) > rules.radius_m)
             {
                 return Err(Rejection::OutsideRadius);
             }
@@ -267,7 +268,7 @@ fn place_object(
                 points,
                 x,
                 y,
-                hx.hypot(hy) + rules.support_margin_m,
+                hypot(hx, hy) + rules.support_margin_m,
                 rules,
             )?;
             free_space(grid, points, &footprint, &ground, rules)?;

@@ -1,7 +1,7 @@
 //! Stage "shade": Lambertian intensity of object points (PROTOCOL.md section 5).
 
+use crate::math::gaussian;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
 
 /// Intensity statistics of the real scan the objects go into.
 #[derive(Debug, Clone, Copy)]
@@ -55,12 +55,11 @@ pub fn object_intensity(
     } else {
         0.0
     };
-    let noise =
-        Normal::new(0.0, (noise_fraction * scan.mean).max(0.0)).expect("sigma is finite and >= 0");
+    let sigma = (noise_fraction * scan.mean).max(0.0);
     let (lo, hi) = (scan.min.max(0.0), scan.max.max(0.0));
     for v in raw {
         let base = if raw_mean > 0.0 { v * gain } else { target };
-        out.push((base + noise.sample(rng)).clamp(lo, hi) as f32);
+        out.push((base + gaussian(rng, sigma)).clamp(lo, hi) as f32);
     }
 }
 

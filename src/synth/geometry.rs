@@ -39,7 +39,7 @@ impl Builder {
 
     /// Box of the given size rotated by `yaw` about z, standing at (x, y, z0).
     pub fn oriented_box(&mut self, x: f64, y: f64, z0: f64, size: [f64; 3], yaw: f64, tag: u8) {
-        let (s, c) = yaw.sin_cos();
+        let (s, c) = crate::math::sin_cos(yaw);
         let first = self.vertices.len() as u32;
         for k in 0..8 {
             let lx = if k & 1 == 0 { -0.5 } else { 0.5 } * size[0];
@@ -68,7 +68,10 @@ impl Builder {
                 (0..segments)
                     .map(|k| {
                         let a = std::f64::consts::TAU * k as f64 / segments as f64;
-                        self.vertex([cx + r * a.cos(), cy + r * a.sin(), z])
+                        {
+                            let (s, c) = crate::math::sin_cos(a);
+                            self.vertex([cx + r * c, cy + r * s, z])
+                        }
                     })
                     .collect()
             })

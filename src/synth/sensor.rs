@@ -3,12 +3,12 @@
 
 use std::collections::BTreeMap;
 
+use crate::math::{gaussian, sin_cos};
 use parry3d::math::{Isometry, Point as PPoint, Vector};
 use parry3d::query::{Ray, RayCast};
 use parry3d::shape::{FeatureId, TriMesh};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
 use serde::Deserialize;
 
 use crate::error::{Error, Result};
@@ -105,7 +105,6 @@ pub fn scan(
     let n_tri = indices.len() as u32;
     let mesh = TriMesh::new(verts, indices)
         .map_err(|e| Error::usage(format!("synthetic scene mesh: {e:?}")))?;
-    let noise = Normal::new(0.0, profile.range_noise_m).map_err(|e| Error::usage(e.to_string()))?;
     let iso = Isometry::identity();
     let origin = PPoint::new(0.0f32, 0.0, 0.0);
     let mut points = Vec::new();
@@ -115,14 +114,15 @@ pub fn scan(
         let el = el.to_radians();
         for k in 0..profile.azimuth_steps {
             let az = az0 - std::f64::consts::TAU * k as f64 / profile.azimuth_steps as f64;
-            let dir = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
+            let ((se, ce), (sa, ca)) = (sin_cos(el), sin_cos(az));
+            let dir = [ce * ca, ce * sa, se];
             let ray = Ray::new(
                 origin,
                 Vector::new(dir[0] as f32, dir[1] as f32, dir[2] as f32),
             );
             let hit = mesh.cast_ray_and_get_normal(&iso, &ray, profile.max_range_m as f32, false);
             let drop = rng.random::<f64>() < profile.dropout;
-            let n = noise.sample(rng);
+            let n = gaussian(rng, profile.range_noise_m);
             let jitter: f64 = rng.random();
             let Some(hit) = hit else { continue };
             if drop {

@@ -1,0 +1,63 @@
+//! Transcendental functions for everything that shapes output bytes, from the pure-Rust `libm`
+//! crate rather than the platform's C library, so a dataset is bit-identical on glibc, musl and
+//! macOS alike (PROTOCOL.md section 7). `sqrt` and the basic operations are IEEE-exact
+//! everywhere and stay as they are.
+
+use rand::Rng;
+
+#[inline]
+pub fn atan2(y: f64, x: f64) -> f64 {
+    libm::atan2(y, x)
+}
+
+#[inline]
+pub fn asin(x: f64) -> f64 {
+    libm::asin(x)
+}
+
+#[inline]
+pub fn atan(x: f64) -> f64 {
+    libm::atan(x)
+}
+
+#[inline]
+pub fn sin_cos(x: f64) -> (f64, f64) {
+    libm::sincos(x)
+}
+
+#[inline]
+pub fn hypot(x: f64, y: f64) -> f64 {
+    libm::hypot(x, y)
+}
+
+/// A N(0, σ) sample by Box–Muller on two uniforms of the stream (portable, unlike a ziggurat
+/// that calls the platform's `exp`).
+pub fn gaussian(rng: &mut impl Rng, sigma: f64) -> f64 {
+    let u1 = 1.0 - rng.random::<f64>(); // (0, 1]: ln is finite
+    let u2: f64 = rng.random();
+    sigma * (-2.0 * libm::log(u1)).sqrt() * libm::cos(std::f64::consts::TAU * u2)
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::SeedableRng;
+
+    #[test]
+    fn gaussian_has_the_asked_spread() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let n = 200_000;
+        let v: Vec<f64> = (0..n).map(|_| super::gaussian(&mut rng, 2.0)).collect();
+        let mean = v.iter().sum::<f64>() / n as f64;
+        let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64;
+        assert!(mean.abs() < 0.02, "{mean}");
+        assert!((var.sqrt() - 2.0).abs() < 0.02, "{}", var.sqrt());
+    }
+
+    #[test]
+    fn matches_the_platform_to_an_ulp_or_so() {
+        for &x in &[0.1, 0.7, -1.3, 2.9] {
+            assert!((super::atan2(x, 0.3) - x.atan2(0.3)).abs() < 1e-15);
+            assert!((super::sin_cos(x).0 - x.sin()).abs() < 1e-15);
+        }
+    }
+}
