@@ -319,3 +319,50 @@ fn generate_rejects_bad_input_by_name() {
     ]);
     assert!(e.contains("triple"), "{e}");
 }
+
+#[test]
+fn only_selected_models_are_parsed() {
+    let dir = tempfile::tempdir().unwrap();
+    let (base, modelnet) = synthetic_inputs(dir.path(), 6);
+    let first = dir.path().join("first");
+    run_ok(&generate_args(&base, &modelnet, &first, &[]));
+    let used: std::collections::BTreeSet<String> = lidar_ood::generate::read_insertions(&first)
+        .unwrap()
+        .iter()
+        .flat_map(|l| {
+            l["objects"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|o| o["model"].as_str().unwrap().to_string())
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    assert!(!used.is_empty());
+    // Break every model no scan selected: the run must not notice, byte for byte.
+    let mut broken = 0;
+    for class in std::fs::read_dir(&modelnet).unwrap().flatten() {
+        for f in std::fs::read_dir(class.path().join("train"))
+            .unwrap()
+            .flatten()
+        {
+            let rel = f
+                .path()
+                .strip_prefix(&modelnet)
+                .unwrap()
+                .display()
+                .to_string();
+            if !used.contains(&rel) {
+                std::fs::write(f.path(), "OFF\nnot a mesh\n").unwrap();
+                broken += 1;
+            }
+        }
+    }
+    assert!(broken > 40, "{broken}");
+    let second = dir.path().join("second");
+    run_ok(&generate_args(&base, &modelnet, &second, &[]));
+    assert_eq!(
+        std::fs::read(first.join("SHA256SUMS")).unwrap(),
+        std::fs::read(second.join("SHA256SUMS")).unwrap()
+    );
+}
