@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use rerun::{RecordingStream, RecordingStreamBuilder};
 
 use crate::error::{Error, Result};
-use crate::generate::models::prepare;
+use crate::generate::models::{prepare, PreparedMesh};
 use crate::generate::place::Pose;
 use crate::generate::project::Projection;
 use crate::generate::sample::place_vertices;
@@ -75,6 +75,8 @@ pub struct Recorder {
     sink: Sink,
     projection: Projection,
     modelnet: Option<PathBuf>,
+    /// Each model is parsed once per recording, however many scans show it.
+    meshes: std::cell::RefCell<std::collections::HashMap<String, std::rc::Rc<PreparedMesh>>>,
 }
 
 fn rerun_err(e: impl std::fmt::Display) -> Error {
@@ -123,6 +125,7 @@ impl Recorder {
             sink,
             projection,
             modelnet,
+            meshes: Default::default(),
         })
     }
 
@@ -206,8 +209,7 @@ impl Recorder {
         if let Some(root) = &self.modelnet {
             let mut placed = Vec::new();
             for (k, o) in scan.objects.iter().enumerate() {
-                let path = root.join(&o.model);
-                let mesh = prepare(&path, root)?;
+                let mesh = self.mesh(root, &o.model)?;
                 place_vertices(&mesh.mesh.vertices, &o.pose, &mut placed);
                 let v = placed
                     .iter()
@@ -258,6 +260,17 @@ impl Recorder {
         )
         .map_err(e)?;
         Ok(())
+    }
+
+    fn mesh(&self, root: &Path, model: &str) -> Result<std::rc::Rc<PreparedMesh>> {
+        if let Some(m) = self.meshes.borrow().get(model) {
+            return Ok(m.clone());
+        }
+        let m = std::rc::Rc::new(prepare(&root.join(model), root)?);
+        self.meshes
+            .borrow_mut()
+            .insert(model.to_string(), m.clone());
+        Ok(m)
     }
 
     /// Flush; a file recording is written atomically now.

@@ -179,9 +179,18 @@ pub fn run(opts: &Options) -> Result<Summary> {
         .collect::<Result<_>>()?;
 
     // Finalize only when every scan of the run has its record (the last shard, or a re-run).
+    // This run's records are in memory; only other shards' scans are read back from disk.
+    let mut ours: std::collections::HashMap<(&str, &str), &ScanRecord> = outcomes
+        .iter()
+        .map(|(r, _)| ((r.sequence.as_str(), r.id.as_str()), r))
+        .collect();
     let mut records = Vec::with_capacity(scans.len());
     let mut missing = 0;
     for s in &scans {
+        if let Some(r) = ours.remove(&(s.sequence.as_str(), s.id.as_str())) {
+            records.push(r.clone());
+            continue;
+        }
         let p = record_path(&opts.out, s);
         if p.exists() {
             records.push(read_record(&p)?);
