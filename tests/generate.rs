@@ -23,25 +23,7 @@ fn real_scans_get_objects_on_the_real_road() {
         ("multi", "4"),
     ] {
         let out = dir.path().join(format!("out-{split}-{seed}"));
-        let summary = run_ok(&[
-            "generate",
-            "--manifest",
-            s(&manifest),
-            "--split",
-            split,
-            "--base",
-            s(&base),
-            "--modelnet",
-            s(&real.join("modelnet")),
-            "--out",
-            s(&out),
-            "--sequences",
-            "00",
-            "--limit",
-            "2",
-            "--seed",
-            seed,
-        ]);
+        let summary = generate_real(&manifest, &real, split, &out, &["--seed", seed]);
         assert!(summary.contains("2 scans"), "{summary}");
         placed += check_dataset(&m, split, &base, &out);
         let ds: serde_json::Value =
@@ -78,6 +60,16 @@ fn generate_args<'a>(
     out: &'a Path,
     extra: &[&'a str],
 ) -> Vec<&'a str> {
+    seeded_args(base, modelnet, out, "7", extra)
+}
+
+fn seeded_args<'a>(
+    base: &'a Path,
+    modelnet: &'a Path,
+    out: &'a Path,
+    seed: &'a str,
+    extra: &[&'a str],
+) -> Vec<&'a str> {
     let mut a = vec![
         "generate",
         "--manifest",
@@ -91,7 +83,7 @@ fn generate_args<'a>(
         "--out",
         s(out),
         "--seed",
-        "7",
+        seed,
     ];
     a.extend_from_slice(extra);
     a
@@ -276,22 +268,7 @@ fn generate_rejects_bad_input_by_name() {
     let mut failed = 0;
     for seed in ["1", "2", "3", "4", "5", "6"] {
         let out2 = dir.path().join(format!("out-{seed}"));
-        let args = [
-            "generate",
-            "--manifest",
-            "semantickitti-ood",
-            "--split",
-            "multi",
-            "--base",
-            s(&base),
-            "--modelnet",
-            s(&modelnet),
-            "--out",
-            s(&out2),
-            "--seed",
-            seed,
-        ];
-        let o = run(&args);
+        let o = run(&seeded_args(&base, &modelnet, &out2, seed, &[]));
         if !o.status.success() {
             let e = String::from_utf8_lossy(&o.stderr);
             assert!(

@@ -34,29 +34,13 @@ fn recording_of_a_real_scan_with_an_object_decodes_with_rerun() {
     let manifest = real_class_manifest(dir.path(), 1.0);
     let out = dir.path().join("out");
     let rrd = dir.path().join("gen.rrd");
-    let text = run_ok(&[
-        "generate",
-        "--manifest",
-        s(&manifest),
-        "--split",
+    let text = generate_real(
+        &manifest,
+        &real,
         "multi",
-        "--base",
-        s(&real.join("semantickitti")),
-        "--modelnet",
-        s(&real.join("modelnet")),
-        "--out",
-        s(&out),
-        "--sequences",
-        "00",
-        "--limit",
-        "2",
-        "--seed",
-        "2",
-        "--rrd",
-        s(&rrd),
-        "--rrd-every",
-        "1",
-    ]);
+        &out,
+        &["--seed", "2", "--rrd", s(&rrd), "--rrd-every", "1"],
+    );
     assert!(text.contains("recorded 2 scans"), "{text}");
     let counts = decode(&rrd);
     let get = |e: &str, c: &str| {
@@ -144,23 +128,7 @@ fn bad_input_leaves_no_recording() {
     let dir = tempfile::tempdir().unwrap();
     let manifest = real_class_manifest(dir.path(), 1.0);
     let out = dir.path().join("out");
-    run_ok(&[
-        "generate",
-        "--manifest",
-        s(&manifest),
-        "--split",
-        "single",
-        "--base",
-        s(&real.join("semantickitti")),
-        "--modelnet",
-        s(&real.join("modelnet")),
-        "--out",
-        s(&out),
-        "--sequences",
-        "00",
-        "--limit",
-        "2",
-    ]);
+    generate_real(&manifest, &real, "single", &out, &[]);
     let rrd = dir.path().join("x.rrd");
     let e = run_err(&[
         "visualize",

@@ -117,6 +117,37 @@ pub fn real_class_manifest(dir: &Path, fraction: f64) -> PathBuf {
     p
 }
 
+/// `generate` on the two labelled real KITTI scans (sequence 00) with a manifest from
+/// [`real_class_manifest`]; returns the summary line.
+pub fn generate_real(
+    manifest: &Path,
+    real: &Path,
+    split: &str,
+    out: &Path,
+    extra: &[&str],
+) -> String {
+    let (base, modelnet) = (real.join("semantickitti"), real.join("modelnet"));
+    let mut args = vec![
+        "generate",
+        "--manifest",
+        s(manifest),
+        "--split",
+        split,
+        "--base",
+        s(&base),
+        "--modelnet",
+        s(&modelnet),
+        "--out",
+        s(out),
+        "--sequences",
+        "00",
+        "--limit",
+        "2",
+    ];
+    args.extend_from_slice(extra);
+    run_ok(&args)
+}
+
 pub fn read_f32x4(p: &Path) -> Vec<[f32; 4]> {
     lidar_ood::io::read_scan(p).unwrap()
 }
