@@ -20,11 +20,12 @@ use serde::Serialize;
 use sha2::{Digest, Sha256};
 
 use crate::error::{Error, Result};
-use crate::io::{label_bytes, read_labeled_scan, scan_bytes, write_atomic_bytes};
+use crate::io::{read_labeled_scan, write_atomic_bytes, write_atomic_hashed};
 use crate::layout::{list_scans, ScanRef};
 use crate::manifest::{hex, Manifest};
 use crate::modelnet::ModelIndex;
 
+use label::OutputScan;
 use models::MeshCache;
 use project::Projection;
 use record::ScanRecord;
@@ -242,19 +243,19 @@ fn process_scan(
     let (points, labels) = read_labeled_scan(&s.scan, &s.labels)?;
     let mut rng = rng::scan_stream(seed, &m.file.name, split, &s.sequence, &s.id);
     let base_points = points.len();
-    let g = generate_scan(ctx, points, labels, &mut rng)?;
-    let (pb, lb) = (scan_bytes(&g.points), label_bytes(&g.labels));
-    write_atomic_bytes(bin, pb)?;
-    write_atomic_bytes(label, lb)?;
+    let g = generate_scan(ctx, &points, &labels, &mut rng)?;
+    let out = OutputScan::new(&points, &labels, &g.removed, &g.object_points);
+    let scan_sha256 = write_atomic_hashed(bin, |w| out.write_points(w))?;
+    let label_sha256 = write_atomic_hashed(label, |w| out.write_labels(w))?;
     let record = ScanRecord {
         sequence: s.sequence.clone(),
         id: s.id.clone(),
         base_points,
-        points: g.points.len(),
+        points: out.len(),
         objects: g.objects,
         failures: g.failures,
-        scan_sha256: hex(&Sha256::digest(pb)),
-        label_sha256: hex(&Sha256::digest(lb)),
+        scan_sha256: hex(&scan_sha256),
+        label_sha256: hex(&label_sha256),
     };
     // The record is written last: its presence means the scan is finished.
     write_atomic_bytes(

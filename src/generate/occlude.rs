@@ -184,22 +184,24 @@ impl ObjectLayer {
             .map(move |c| (c, self.range[c], self.normal[c]))
     }
 
-    /// Mark the scan points that lie in object-won cells (they are behind an object);
-    /// returns how many each object removed.
+    /// The scan points that lie in object-won cells (they are behind an object), ascending
+    /// into `removed`; returns how many each object removed.
     pub fn removed_scan_points(
         &self,
         points: &[Point],
         azimuth: &AzimuthIndex,
-        removed: &mut [bool],
+        removed: &mut Vec<u32>,
     ) -> Vec<usize> {
+        removed.clear();
         let mut per_object = vec![0; self.cells_of.len()];
         azimuth.points_in(&self.marked, |i| {
             let (c, _) = self.proj.cell_of_point(&points[i]);
             if self.owner[c] != 0 {
-                removed[i] = true;
+                removed.push(i as u32);
                 per_object[self.owner[c] as usize - 1] += 1;
             }
         });
+        removed.sort_unstable();
         per_object
     }
 

@@ -9,7 +9,7 @@ use crate::io::{Label, Point};
 use crate::manifest::{ClassTable, PlacementRules, SplitRules};
 use crate::math::hypot;
 
-use super::label::{assemble, ObjectPoints};
+use super::label::{object_labels, ObjectPoints};
 use super::models::{MeshCache, PreparedMesh};
 use super::occlude::ObjectLayer;
 use super::place::{
@@ -31,9 +31,11 @@ pub struct Context<'a> {
     pub anomaly_label: u16,
 }
 
+/// What the protocol did to a scan; `label::OutputScan` turns it into the output files.
 pub struct GeneratedScan {
-    pub points: Vec<Point>,
-    pub labels: Vec<Label>,
+    /// Base points behind an object, ascending.
+    pub removed: Vec<u32>,
+    pub object_points: Vec<ObjectPoints>,
     pub objects: Vec<ObjectRecord>,
     pub failures: Vec<FailureRecord>,
 }
@@ -54,19 +56,18 @@ thread_local! {
 }
 
 /// Insert anomalies into one base scan. The body is the protocol, stage by stage.
-/// A scan without objects is handed back untouched (no copy).
 pub fn generate_scan(
     ctx: &Context,
-    points: Vec<Point>,
-    labels: Vec<Label>,
+    points: &[Point],
+    labels: &[Label],
     rng: &mut ChaCha8Rng,
 ) -> Result<GeneratedScan> {
     // sample: does this scan get objects, and which?
     let draws = draw_objects(ctx.split, ctx.classes, ctx.models, rng);
     if draws.is_empty() {
         return Ok(GeneratedScan {
-            points,
-            labels,
+            removed: vec![],
+            object_points: vec![],
             objects: vec![],
             failures: vec![],
         });
@@ -78,7 +79,7 @@ pub fn generate_scan(
         }
         let layer = slot.as_mut().unwrap();
         layer.reset();
-        insert(ctx, &points, &labels, draws, layer, rng)
+        insert(ctx, points, labels, draws, layer, rng)
     })
 }
 
@@ -133,12 +134,12 @@ fn insert(
     }
 
     // occlude: scan points in object-won cells are behind an object.
-    let mut removed = vec![false; points.len()];
+    let mut removed = Vec::new();
     let removed_per_object = layer.removed_scan_points(points, &azimuth, &mut removed);
 
     // re-project one point per won cell, and shade it.
     let scan_intensity = ScanIntensity::of(points);
-    let mut objects = Vec::with_capacity(placements.len());
+    let mut shaded = Vec::with_capacity(placements.len());
     for (k, pl) in placements.iter().enumerate() {
         let proj = layer.projection();
         let (mut xyz, mut beams, mut normals) = (Vec::new(), Vec::new(), Vec::new());
@@ -166,22 +167,30 @@ fn insert(
             rng,
             &mut intensity,
         );
-        objects.push(ObjectPoints { xyz, intensity });
+        shaded.push(
+            xyz.iter()
+                .zip(&intensity)
+                .map(|(p, &i)| [p[0], p[1], p[2], i])
+                .collect::<Vec<Point>>(),
+        );
     }
 
-    // label: surviving scan points, then the objects with fresh instance ids.
-    let (out_points, out_labels, instances) =
-        assemble(points, labels, &removed, &objects, ctx.anomaly_label)?;
+    // label: the objects get the anomaly label and fresh instance ids.
+    let object_labels = object_labels(labels, shaded.len(), ctx.anomaly_label)?;
+    let object_points: Vec<ObjectPoints> = shaded
+        .into_iter()
+        .zip(&object_labels)
+        .map(|(points, &label)| ObjectPoints { points, label })
+        .collect();
     let records = placements
         .iter()
-        .zip(&objects)
-        .zip(instances)
+        .zip(&object_points)
         .zip(removed_per_object)
-        .map(|(((pl, obj), instance), removed)| ObjectRecord {
+        .map(|((pl, obj), removed)| ObjectRecord {
             class: pl.draw.class.clone(),
             model: pl.mesh.rel_path.clone(),
             model_sha256: pl.mesh.sha256.clone(),
-            instance,
+            instance: obj.label.instance(),
             pose: PoseRecord {
                 x: pl.pose.x,
                 y: pl.pose.y,
@@ -193,14 +202,14 @@ fn insert(
             half_extent_m: [pl.footprint.hx, pl.footprint.hy],
             height_m: pl.footprint.height,
             ground: [pl.ground.a, pl.ground.b, pl.ground.c],
-            points: obj.xyz.len(),
+            points: obj.points.len(),
             removed_scan_points: removed,
             attempts: pl.attempts,
         })
         .collect();
     Ok(GeneratedScan {
-        points: out_points,
-        labels: out_labels,
+        removed,
+        object_points,
         objects: records,
         failures,
     })

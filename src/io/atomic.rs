@@ -1,13 +1,51 @@
 //! Atomic file output: write into a temporary file beside the target, then rename over it.
 //! A crash or an error part-way leaves the previous state (no file, or the old file) intact.
 
+use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::Path;
+
+use sha2::{Digest, Sha256};
 
 use crate::error::{Error, Result};
 
 /// Write a file atomically. `fill` streams the content; if it fails, nothing appears at `path`.
 pub fn write_atomic<F>(path: &Path, fill: F) -> Result<()>
+where
+    F: FnOnce(&mut dyn Write) -> std::io::Result<()>,
+{
+    write_atomic_inner(path, fill, None)
+}
+
+/// Write a file atomically and return the SHA-256 of what was written. Each buffered chunk is
+/// hashed as it goes out, while it is still in cache (one pass over the bytes, not two).
+pub fn write_atomic_hashed<F>(path: &Path, fill: F) -> Result<[u8; 32]>
+where
+    F: FnOnce(&mut dyn Write) -> std::io::Result<()>,
+{
+    let mut hasher = Sha256::new();
+    write_atomic_inner(path, fill, Some(&mut hasher))?;
+    Ok(hasher.finalize().into())
+}
+
+/// A writer that hashes exactly the bytes its inner writer accepted.
+struct Hashing<'h, W> {
+    inner: W,
+    hasher: &'h mut Sha256,
+}
+
+impl<W: Write> Write for Hashing<'_, W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.hasher.update(&buf[..n]);
+        Ok(n)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+fn write_atomic_inner<F>(path: &Path, fill: F, hasher: Option<&mut Sha256>) -> Result<()>
 where
     F: FnOnce(&mut dyn Write) -> std::io::Result<()>,
 {
@@ -23,7 +61,17 @@ where
     builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644));
     let tmp = builder.tempfile_in(dir).map_err(|e| Error::io(dir, e))?;
     {
-        let mut w = BufWriter::with_capacity(1 << 16, tmp.as_file());
+        let file: &File = tmp.as_file();
+        let mut w: BufWriter<Box<dyn Write + '_>> = BufWriter::with_capacity(
+            1 << 16,
+            match hasher {
+                Some(hasher) => Box::new(Hashing {
+                    inner: file,
+                    hasher,
+                }),
+                None => Box::new(file),
+            },
+        );
         fill(&mut w).map_err(|e| Error::io(path, e))?;
         w.flush().map_err(|e| Error::io(path, e))?;
     }
