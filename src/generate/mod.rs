@@ -11,6 +11,7 @@ pub mod sample;
 pub mod scan;
 pub mod shade;
 
+use std::cell::RefCell;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -20,7 +21,7 @@ use serde::Serialize;
 use sha2::{Digest, Sha256};
 
 use crate::error::{Error, Result};
-use crate::io::{read_labeled_scan, write_atomic_bytes, write_atomic_hashed};
+use crate::io::{read_labeled_scan_into, write_atomic_bytes, write_atomic_hashed, Label, Point};
 use crate::layout::{list_scans, ScanRef};
 use crate::manifest::{hex, Manifest};
 use crate::modelnet::ModelIndex;
@@ -29,7 +30,7 @@ use label::OutputScan;
 use models::MeshCache;
 use project::Projection;
 use record::ScanRecord;
-use scan::{generate_scan, Context};
+use scan::{generate_scan, Context, Workspace};
 
 /// Which 1/N of the scans this process handles: scan i belongs to shard i mod N.
 #[derive(Debug, Clone, Copy)]
@@ -229,6 +230,11 @@ pub fn run(opts: &Options) -> Result<Summary> {
     })
 }
 
+thread_local! {
+    /// Each thread reads into, and works in, the same memory scan after scan.
+    static BUFFERS: RefCell<(Vec<Point>, Vec<Label>, Workspace)> = RefCell::default();
+}
+
 #[allow(clippy::too_many_arguments)]
 fn process_scan(
     ctx: &Context,
@@ -240,18 +246,22 @@ fn process_scan(
     label: &Path,
     rec_path: &Path,
 ) -> Result<ScanRecord> {
-    let (points, labels) = read_labeled_scan(&s.scan, &s.labels)?;
-    let mut rng = rng::scan_stream(seed, &m.file.name, split, &s.sequence, &s.id);
-    let base_points = points.len();
-    let g = generate_scan(ctx, &points, &labels, &mut rng)?;
-    let out = OutputScan::new(&points, &labels, &g.removed, &g.object_points);
-    let scan_sha256 = write_atomic_hashed(bin, |w| out.write_points(w))?;
-    let label_sha256 = write_atomic_hashed(label, |w| out.write_labels(w))?;
+    let (record_points, scan_sha256, label_sha256, g) =
+        BUFFERS.with_borrow_mut(|(points, labels, ws)| -> Result<_> {
+            read_labeled_scan_into(&s.scan, &s.labels, points, labels)?;
+            let mut rng = rng::scan_stream(seed, &m.file.name, split, &s.sequence, &s.id);
+            let g = generate_scan(ctx, points, labels, ws, &mut rng)?;
+            let out = OutputScan::new(points, labels, &g.removed, &g.object_points);
+            let scan_sha256 = write_atomic_hashed(bin, |w| out.write_points(w))?;
+            let label_sha256 = write_atomic_hashed(label, |w| out.write_labels(w))?;
+            Ok(((points.len(), out.len()), scan_sha256, label_sha256, g))
+        })?;
+    let (base_points, points) = record_points;
     let record = ScanRecord {
         sequence: s.sequence.clone(),
         id: s.id.clone(),
         base_points,
-        points: out.len(),
+        points,
         objects: g.objects,
         failures: g.failures,
         scan_sha256: hex(&scan_sha256),

@@ -112,6 +112,8 @@ pub enum Rejection {
 }
 
 /// Every point near the sensor binned into a square grid, plus which points are allowed surface.
+/// Its buffers are reused from scan to scan (`rebuild`).
+#[derive(Default)]
 pub struct SurfaceGrid {
     cell: f64,
     half: f64,
@@ -122,6 +124,12 @@ pub struct SurfaceGrid {
     pub allowed: Vec<bool>,
     /// Cells holding allowed-surface points, with centres inside the proposal annulus.
     candidates: Vec<u32>,
+    /// Scratch: each point's cell, and which cells hold allowed surface.
+    cells: Vec<u32>,
+    has_allowed: Vec<bool>,
+    /// Cells whose centres lie in the proposal annulus (depends on the rules only).
+    annulus: Vec<u32>,
+    annulus_rules: Option<(f64, f64, f64)>,
 }
 
 /// Which semantic ids an object may stand on: the split's surfaces, and ids of the same
@@ -154,72 +162,89 @@ impl AllowedSurfaces {
 }
 
 impl SurfaceGrid {
-    pub fn build(
+    /// Index another scan, reusing this grid's memory.
+    pub fn rebuild(
+        &mut self,
         points: &[Point],
         labels: &[Label],
         surfaces: &AllowedSurfaces,
         rules: &PlacementRules,
-    ) -> Self {
+    ) {
         let cell = rules.grid_cell_m;
         let half = rules.radius_m + 2.0 * cell;
         let n = (2.0 * half / cell).ceil() as usize;
+        (self.cell, self.half, self.n) = (cell, half, n);
+        let key = (cell, rules.min_range_m, rules.radius_m);
+        if self.annulus_rules != Some(key) {
+            self.annulus = (0..n * n)
+                .filter(|&k| {
+                    let (cx, cy) = (
+                        ((k % n) as f64 + 0.5) * cell - half,
+                        ((k / n) as f64 + 0.5) * cell - half,
+                    );
+                    let r2 = cx * cx + cy * cy;
+                    r2 >= rules.min_range_m * rules.min_range_m
+                        && r2 <= rules.radius_m * rules.radius_m
+                })
+                .map(|k| k as u32)
+                .collect();
+            self.annulus_rules = Some(key);
+        }
         let inv = 1.0 / cell;
-        let allowed: Vec<bool> = labels.iter().map(|&l| surfaces.contains(l)).collect();
-        let cell_of = |p: &Point| -> Option<usize> {
-            let (x, y) = (p[0] as f64 + half, p[1] as f64 + half);
-            if x < 0.0 || y < 0.0 {
-                return None;
-            }
-            let (i, j) = ((x * inv) as usize, (y * inv) as usize);
-            (i < n && j < n).then_some(j * n + i)
-        };
+        self.allowed.clear();
+        self.allowed
+            .extend(labels.iter().map(|&l| surfaces.contains(l)));
         const OUTSIDE: u32 = u32::MAX;
-        let cells: Vec<u32> = points
-            .iter()
-            .map(|p| cell_of(p).map_or(OUTSIDE, |k| k as u32))
-            .collect();
-        let mut start = vec![0u32; n * n + 1];
-        for &k in &cells {
+        let lim = n as f64;
+        self.cells.clear();
+        // Branch-free, so the loop vectorises: clamp in floating point, then convert.
+        self.cells.extend(points.iter().map(|p| {
+            let (x, y) = (p[0] as f64 + half, p[1] as f64 + half);
+            // max/min (not clamp) also map NaN to a bound.
+            let (fx, fy) = ((x * inv).max(-1.0).min(lim), (y * inv).max(-1.0).min(lim));
+            let inside = (x >= 0.0) & (y >= 0.0) & (fx < lim) & (fy < lim);
+            // SAFETY: fx and fy are in [-1, n] and not NaN, so they fit an i32; truncation is
+            // the floor on [0, n). (A plain `as` adds saturation checks, half the loop's cost.)
+            let (i, j) = unsafe { (fx.to_int_unchecked::<i32>(), fy.to_int_unchecked::<i32>()) };
+            if inside {
+                j as u32 * n as u32 + i as u32
+            } else {
+                OUTSIDE
+            }
+        }));
+        let start = &mut self.start;
+        start.clear();
+        start.resize(n * n + 1, 0);
+        let has_allowed = &mut self.has_allowed;
+        has_allowed.clear();
+        has_allowed.resize(n * n, false);
+        for (&k, &a) in self.cells.iter().zip(&self.allowed) {
             if k != OUTSIDE {
                 start[k as usize + 1] += 1;
+                has_allowed[k as usize] |= a;
             }
         }
-        for k in 0..n * n {
-            start[k + 1] += start[k];
-        }
-        let mut fill = start.clone();
-        let mut order = vec![0u32; start[n * n] as usize];
-        let mut has_allowed = vec![false; n * n];
-        for (i, &k) in cells.iter().enumerate() {
+        prefix_sum(start);
+        // Fill cell k from its end backwards, so `start` ends up where it began.
+        self.order.clear();
+        self.order.resize(start[n * n] as usize, 0);
+        for (i, &k) in self.cells.iter().enumerate().rev() {
             if k != OUTSIDE {
-                let k = k as usize;
-                order[fill[k] as usize] = i as u32;
-                fill[k] += 1;
-                has_allowed[k] |= allowed[i];
+                let slot = &mut start[k as usize + 1];
+                *slot -= 1;
+                self.order[*slot as usize] = i as u32;
             }
         }
-        let candidates = (0..n * n)
-            .filter(|&k| {
-                let (cx, cy) = (
-                    ((k % n) as f64 + 0.5) * cell - half,
-                    ((k / n) as f64 + 0.5) * cell - half,
-                );
-                let r2 = cx * cx + cy * cy;
-                has_allowed[k]
-                    && r2 >= rules.min_range_m * rules.min_range_m
-                    && r2 <= rules.radius_m * rules.radius_m
-            })
-            .map(|k| k as u32)
-            .collect();
-        SurfaceGrid {
-            cell,
-            half,
-            n,
-            start,
-            order,
-            allowed,
-            candidates,
-        }
+        // start[k + 1] now holds cell k's start; shift back by one.
+        start.copy_within(1.., 0);
+        start[n * n] = self.order.len() as u32;
+        self.candidates.clear();
+        self.candidates.extend(
+            self.annulus
+                .iter()
+                .copied()
+                .filter(|&k| has_allowed[k as usize]),
+        );
     }
 
     pub fn candidate_cells(&self) -> usize {
@@ -251,6 +276,16 @@ impl SurfaceGrid {
                 }
             }
         }
+    }
+}
+
+/// In-place inclusive prefix sum; the running total stays in a register (a loop that reads
+/// back the element it just stored waits on store forwarding every step).
+pub fn prefix_sum(counts: &mut [u32]) {
+    let mut acc = 0u32;
+    for c in counts {
+        acc += *c;
+        *c = acc;
     }
 }
 

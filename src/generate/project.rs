@@ -37,9 +37,13 @@ impl Projection {
         let v = (1.0 - (asin(s) - self.fov_down) / self.fov) * self.h as f64;
         // floor, then clamp: the cast truncates, which differs from floor only on (-1, 0), and
         // that clamps to 0 either way; it saves a libm call (baseline x86-64 has no roundsd).
-        let u = (u.max(0.0) as usize).min(self.w - 1);
-        let v = (v.max(0.0) as usize).min(self.h - 1);
-        (v * self.w + u, r)
+        // max/min (not clamp) also map NaN to a bound.
+        let u = u.max(0.0).min((self.w - 1) as f64);
+        let v = v.max(0.0).min((self.h - 1) as f64);
+        // SAFETY: u in [0, W - 1] and v in [0, H - 1], not NaN: both fit an i32. (A plain `as`
+        // adds saturation checks that cost more than the trigonometry here.)
+        let (u, v) = unsafe { (u.to_int_unchecked::<i32>(), v.to_int_unchecked::<i32>()) };
+        (v as usize * self.w + u as usize, r)
     }
 
     #[inline]
@@ -72,59 +76,76 @@ impl Projection {
     }
 }
 
-/// Monotone stand-in for atan2 without trigonometry ("diamond angle"), in [0, 4).
+/// Monotone stand-in for atan2 without trigonometry ("diamond angle"), in [0, 4): one quadrant
+/// per unit, counter-clockwise from +x. Quadrant q gives q + (|y| or |x|) / (|x| + |y|);
+/// written without branches so a loop over a scan vectorises.
 #[inline]
 fn pseudo_angle(x: f64, y: f64) -> f64 {
-    if x == 0.0 && y == 0.0 {
-        return 0.0;
-    }
-    // One quadrant per unit, counter-clockwise from +x, like atan2 mapped onto [0, 4).
-    if y >= 0.0 {
-        if x >= 0.0 {
-            y / (x + y)
-        } else {
-            1.0 - x / (y - x)
-        }
-    } else if x < 0.0 {
-        2.0 - y / (-x - y)
+    let (ax, ay) = (x.abs(), y.abs());
+    let s = ax + ay;
+    let (upper, right) = (y >= 0.0, x >= 0.0);
+    let num = if upper == right { ay } else { ax };
+    let quadrant = match (upper, right) {
+        (true, true) => 0.0,
+        (true, false) => 1.0,
+        (false, false) => 2.0,
+        (false, true) => 3.0,
+    };
+    if s == 0.0 {
+        0.0
     } else {
-        3.0 + x / (x - y)
+        quadrant + num / s
     }
 }
 
 /// Scan points bucketed by azimuth, so an object only looks at the points in its own sector.
+/// Its buffers are reused from scan to scan (`rebuild`).
+#[derive(Default)]
 pub struct AzimuthIndex {
     start: Vec<u32>,
     order: Vec<u32>,
+    buckets: Vec<u16>,
 }
 
 pub const AZIMUTH_BUCKETS: usize = 1024;
 
 #[inline]
 pub fn azimuth_bucket(x: f64, y: f64) -> usize {
-    ((pseudo_angle(x, y) * (AZIMUTH_BUCKETS as f64 / 4.0)) as usize).min(AZIMUTH_BUCKETS - 1)
+    let b = (pseudo_angle(x, y) * (AZIMUTH_BUCKETS as f64 / 4.0))
+        .max(0.0)
+        .min((AZIMUTH_BUCKETS - 1) as f64);
+    // SAFETY: b is in [0, AZIMUTH_BUCKETS - 1] and not NaN (max/min return the non-NaN
+    // operand), so it fits an i32.
+    unsafe { b.to_int_unchecked::<i32>() as usize }
 }
 
 impl AzimuthIndex {
-    pub fn build(points: &[Point]) -> Self {
-        let buckets: Vec<u16> = points
-            .iter()
-            .map(|p| azimuth_bucket(p[0] as f64, p[1] as f64) as u16)
-            .collect();
-        let mut start = vec![0u32; AZIMUTH_BUCKETS + 1];
-        for &b in &buckets {
+    /// Index another scan, reusing this index's memory.
+    pub fn rebuild(&mut self, points: &[Point]) {
+        self.buckets.clear();
+        self.buckets.extend(
+            points
+                .iter()
+                .map(|p| azimuth_bucket(p[0] as f64, p[1] as f64) as u16),
+        );
+        let start = &mut self.start;
+        start.clear();
+        start.resize(AZIMUTH_BUCKETS + 1, 0);
+        for &b in &self.buckets {
             start[b as usize + 1] += 1;
         }
-        for k in 0..AZIMUTH_BUCKETS {
-            start[k + 1] += start[k];
+        super::place::prefix_sum(start);
+        // Fill each bucket from its end backwards (ascending index within a bucket), then
+        // shift `start` back into place.
+        self.order.clear();
+        self.order.resize(points.len(), 0);
+        for (i, &b) in self.buckets.iter().enumerate().rev() {
+            let slot = &mut start[b as usize + 1];
+            *slot -= 1;
+            self.order[*slot as usize] = i as u32;
         }
-        let mut fill = start.clone();
-        let mut order = vec![0u32; points.len()];
-        for (i, &b) in buckets.iter().enumerate() {
-            order[fill[b as usize] as usize] = i as u32;
-            fill[b as usize] += 1;
-        }
-        AzimuthIndex { start, order }
+        start.copy_within(1.., 0);
+        start[AZIMUTH_BUCKETS] = points.len() as u32;
     }
 
     /// Points in the marked buckets, in ascending index order within each bucket.

@@ -1,7 +1,5 @@
 //! One scan through the protocol: sample, place, project, occlude, shade, label.
 
-use std::cell::RefCell;
-
 use rand_chacha::ChaCha8Rng;
 
 use crate::error::Result;
@@ -50,9 +48,15 @@ struct Placement {
     attempts: usize,
 }
 
-thread_local! {
-    /// The object layer is large (H x W cells); each thread keeps one and resets what it used.
-    static LAYER: RefCell<Option<ObjectLayer>> = const { RefCell::new(None) };
+/// Memory a thread reuses from scan to scan: the scan indexes, the object layer (H x W
+/// cells, reset cell by cell) and the sampling buffers. Nothing in it carries over between
+/// scans but capacity.
+#[derive(Default)]
+pub struct Workspace {
+    layer: Option<ObjectLayer>,
+    grid: SurfaceGrid,
+    azimuth: AzimuthIndex,
+    scratch: Scratch,
 }
 
 /// Insert anomalies into one base scan. The body is the protocol, stage by stage.
@@ -60,6 +64,7 @@ pub fn generate_scan(
     ctx: &Context,
     points: &[Point],
     labels: &[Label],
+    ws: &mut Workspace,
     rng: &mut ChaCha8Rng,
 ) -> Result<GeneratedScan> {
     // sample: does this scan get objects, and which?
@@ -72,32 +77,41 @@ pub fn generate_scan(
             failures: vec![],
         });
     }
-    LAYER.with(|cell| {
-        let mut slot = cell.borrow_mut();
-        if !slot.as_ref().is_some_and(|l| l.fits(&ctx.projection)) {
-            *slot = Some(ObjectLayer::new(ctx.projection));
-        }
-        let layer = slot.as_mut().unwrap();
-        layer.reset();
-        insert(ctx, points, labels, draws, layer, rng)
-    })
+    if !ws.layer.as_ref().is_some_and(|l| l.fits(&ctx.projection)) {
+        ws.layer = Some(ObjectLayer::new(ctx.projection));
+    }
+    let layer = ws.layer.as_mut().expect("just made");
+    layer.reset();
+    ws.grid.rebuild(points, labels, ctx.surfaces, ctx.rules);
+    ws.azimuth.rebuild(points);
+    insert(
+        ctx,
+        points,
+        labels,
+        draws,
+        &ws.grid,
+        &ws.azimuth,
+        layer,
+        &mut ws.scratch,
+        rng,
+    )
 }
 
+#[allow(clippy::too_many_arguments)]
 fn insert(
     ctx: &Context,
     points: &[Point],
     labels: &[Label],
     draws: Vec<ObjectDraw>,
+    grid: &SurfaceGrid,
+    azimuth: &AzimuthIndex,
     layer: &mut ObjectLayer,
+    scratch: &mut Scratch,
     rng: &mut ChaCha8Rng,
 ) -> Result<GeneratedScan> {
-    let grid = SurfaceGrid::build(points, labels, ctx.surfaces, ctx.rules);
-    let azimuth = AzimuthIndex::build(points);
-
     // place + project + occlude, one object after the other.
     let mut placements: Vec<Placement> = Vec::new();
     let mut failures = Vec::new();
-    let mut scratch = Scratch::default();
     for draw in draws {
         let mesh = ctx.models.get(&draw.class, draw.model)?;
         match place_object(
@@ -105,11 +119,11 @@ fn insert(
             &draw,
             &mesh,
             points,
-            &grid,
-            &azimuth,
+            grid,
+            azimuth,
             layer,
             &placements,
-            &mut scratch,
+            scratch,
             rng,
         ) {
             Ok((pose, footprint, ground, attempts)) => placements.push(Placement {
@@ -135,7 +149,7 @@ fn insert(
 
     // occlude: scan points in object-won cells are behind an object.
     let mut removed = Vec::new();
-    let removed_per_object = layer.removed_scan_points(points, &azimuth, &mut removed);
+    let removed_per_object = layer.removed_scan_points(points, azimuth, &mut removed);
 
     // re-project one point per won cell, and shade it.
     let scan_intensity = ScanIntensity::of(points);

@@ -32,10 +32,13 @@ impl Label {
     }
 }
 
-/// Read a file of fixed-size records straight into a typed buffer (one allocation, no copy).
-/// Returns the records and the file size in bytes; a size that is not a whole number of
-/// records is reported as `Err(size)`.
-fn read_pod<T: bytemuck::Pod>(path: &Path) -> Result<std::result::Result<Vec<T>, usize>> {
+/// Read a file of fixed-size records straight into a typed buffer, reused from file to file
+/// (no allocation once it is large enough, no zeroing but for growth). A size that is not a
+/// whole number of records is reported as `Err(size)`.
+fn read_pod_into<T: bytemuck::Pod>(
+    path: &Path,
+    out: &mut Vec<T>,
+) -> Result<std::result::Result<(), usize>> {
     use std::io::Read;
     let mut f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let size = f.metadata().map_err(|e| Error::io(path, e))?.len() as usize;
@@ -43,31 +46,37 @@ fn read_pod<T: bytemuck::Pod>(path: &Path) -> Result<std::result::Result<Vec<T>,
     if !size.is_multiple_of(record) {
         return Ok(Err(size));
     }
-    let mut out: Vec<T> = vec![T::zeroed(); size / record];
-    f.read_exact(bytemuck::cast_slice_mut(&mut out))
+    out.resize(size / record, T::zeroed());
+    f.read_exact(bytemuck::cast_slice_mut(out))
         .map_err(|e| Error::io(path, e))?;
     // A file that grew while we read it is not the file we sized.
     let mut probe = [0u8; 1];
     if f.read(&mut probe).map_err(|e| Error::io(path, e))? != 0 {
         return Err(Error::invalid(path, "file changed while being read"));
     }
-    Ok(Ok(out))
+    Ok(Ok(()))
 }
 
 fn read_records<const N: usize>(path: &Path, what: &str) -> Result<Vec<[f32; N]>>
 where
     [f32; N]: bytemuck::Pod,
 {
+    let mut out = Vec::new();
+    read_records_into(path, what, &mut out)?;
+    Ok(out)
+}
+
+fn read_records_into<const N: usize>(path: &Path, what: &str, out: &mut Vec<[f32; N]>) -> Result<()>
+where
+    [f32; N]: bytemuck::Pod,
+{
     let record = 4 * N;
-    let out: Vec<[f32; N]> = match read_pod(path)? {
-        Ok(v) => v,
-        Err(size) => {
-            return Err(Error::invalid(
-                path,
-                format!("size {size} bytes is not a multiple of the {record}-byte {what} record (truncated file?)"),
-            ))
-        }
-    };
+    if let Err(size) = read_pod_into(path, out)? {
+        return Err(Error::invalid(
+            path,
+            format!("size {size} bytes is not a multiple of the {record}-byte {what} record (truncated file?)"),
+        ));
+    }
     if out.is_empty() {
         return Err(Error::invalid(path, format!("empty {what} file (0 bytes)")));
     }
@@ -77,7 +86,7 @@ where
             format!("point {i} has a non-finite value {:?}", out[i]),
         ));
     }
-    Ok(out)
+    Ok(())
 }
 
 /// Read a SemanticKITTI-format scan.
@@ -92,38 +101,67 @@ pub fn read_nuscenes_sweep(path: &Path) -> Result<Vec<SweepPoint>> {
 
 /// Read a `.label` file.
 pub fn read_labels(path: &Path) -> Result<Vec<Label>> {
-    match read_pod::<Label>(path)? {
+    let mut out = Vec::new();
+    read_labels_into(path, &mut out)?;
+    Ok(out)
+}
+
+fn read_labels_into(path: &Path, out: &mut Vec<Label>) -> Result<()> {
+    match read_pod_into::<Label>(path, out)? {
         Err(size) => Err(Error::invalid(
             path,
             format!("size {size} bytes is not a multiple of 4 (uint32 labels; truncated file?)"),
         )),
-        Ok(v) if v.is_empty() => Err(Error::invalid(path, "empty label file (0 bytes)")),
-        Ok(v) => Ok(v),
+        Ok(()) if out.is_empty() => Err(Error::invalid(path, "empty label file (0 bytes)")),
+        Ok(()) => Ok(()),
     }
 }
 
 /// Read a label-format file that must hold one entry per point of `scan` (`what` names it in
 /// the error: "labels", "instance labels", "semantic predictions").
 pub fn read_labels_for(path: &Path, what: &str, scan: &Path, points: usize) -> Result<Vec<Label>> {
-    let labels = read_labels(path)?;
-    if labels.len() != points {
+    let mut out = Vec::new();
+    read_labels_for_into(path, what, scan, points, &mut out)?;
+    Ok(out)
+}
+
+fn read_labels_for_into(
+    path: &Path,
+    what: &str,
+    scan: &Path,
+    points: usize,
+    out: &mut Vec<Label>,
+) -> Result<()> {
+    read_labels_into(path, out)?;
+    if out.len() != points {
         return Err(Error::invalid(
             path,
             format!(
                 "{} {what} but the scan {} has {points} points",
-                labels.len(),
+                out.len(),
                 scan.display()
             ),
         ));
     }
-    Ok(labels)
+    Ok(())
 }
 
 /// Read a scan and its labels, checking that they describe the same points.
 pub fn read_labeled_scan(scan: &Path, labels: &Path) -> Result<(Vec<Point>, Vec<Label>)> {
-    let points = read_scan(scan)?;
-    let labels = read_labels_for(labels, "labels", scan, points.len())?;
-    Ok((points, labels))
+    let (mut points, mut l) = (Vec::new(), Vec::new());
+    read_labeled_scan_into(scan, labels, &mut points, &mut l)?;
+    Ok((points, l))
+}
+
+/// As `read_labeled_scan`, into buffers reused from scan to scan.
+pub fn read_labeled_scan_into(
+    scan: &Path,
+    labels: &Path,
+    points: &mut Vec<Point>,
+    label_buf: &mut Vec<Label>,
+) -> Result<()> {
+    read_records_into(scan, "point (x, y, z, intensity)", points)?;
+    read_labels_for_into(labels, "labels", scan, points.len(), label_buf)
 }
 
 // The file formats are little-endian; on such hosts the in-memory layout is the file layout.
