@@ -15,10 +15,10 @@ pub struct ObjectPoints {
     pub label: Label,
 }
 
-/// One label word per object: `anomaly_label` with a fresh instance id above every instance
-/// already in the scan.
-pub fn object_labels(labels: &[Label], objects: usize, anomaly_label: u16) -> Result<Vec<Label>> {
-    let first_instance = labels.iter().map(|l| l.instance()).max().unwrap_or(0) as usize + 1;
+/// One label word per object: `anomaly_label` with a fresh instance id above `max_instance`,
+/// the highest already in the scan.
+pub fn object_labels(max_instance: u16, objects: usize, anomaly_label: u16) -> Result<Vec<Label>> {
+    let first_instance = max_instance as usize + 1;
     if first_instance + objects > u16::MAX as usize + 1 {
         return Err(Error::usage(
             "no free instance id left in this scan for the inserted objects",
@@ -135,9 +135,12 @@ mod tests {
 
     #[test]
     fn instance_ids_start_above_the_scan_and_run_out_loudly() {
-        let labels = [Label::new(40, 7), Label::new(10, 2)];
-        let l = object_labels(&labels, 2, 2).unwrap();
+        let l = object_labels(7, 2, 2).unwrap();
         assert_eq!(l, vec![Label::new(2, 8), Label::new(2, 9)]);
-        assert!(object_labels(&[Label::new(40, u16::MAX)], 1, 2).is_err());
+        assert_eq!(
+            object_labels(u16::MAX - 1, 1, 2).unwrap(),
+            vec![Label::new(2, u16::MAX)]
+        );
+        assert!(object_labels(u16::MAX, 1, 2).is_err());
     }
 }

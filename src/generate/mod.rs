@@ -1,5 +1,6 @@
 //! `lidar-ood generate`: one split of an OoD dataset from a base dataset and ModelNet40.
 
+pub mod index;
 pub mod label;
 pub mod models;
 pub mod occlude;

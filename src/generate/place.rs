@@ -12,6 +12,8 @@ use crate::io::{Label, Point};
 use crate::manifest::{LabelTable, PlacementRules};
 use crate::math::{atan, hypot, sin_cos};
 
+use super::index::Buckets;
+
 /// Where and how an object stands: yaw about z, then scale, then translation.
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct Pose {
@@ -112,25 +114,26 @@ pub enum Rejection {
 }
 
 /// Every point near the sensor binned into a square grid, plus which points are allowed surface.
-/// Its buffers are reused from scan to scan (`rebuild`).
+/// Built by `ScanIndex` into memory reused from scan to scan.
 #[derive(Default)]
 pub struct SurfaceGrid {
     cell: f64,
     half: f64,
     n: usize,
-    /// Points of cell k are `order[start[k]..start[k + 1]]`.
-    start: Vec<u32>,
-    order: Vec<u32>,
+    /// Point indices by grid cell.
+    points_of: Buckets,
     pub allowed: Vec<bool>,
     /// Cells holding allowed-surface points, with centres inside the proposal annulus.
     candidates: Vec<u32>,
-    /// Scratch: each point's cell, and which cells hold allowed surface.
+    /// Each point's cell (`OUTSIDE` beyond the grid), and which cells hold allowed surface.
     cells: Vec<u32>,
     has_allowed: Vec<bool>,
     /// Cells whose centres lie in the proposal annulus (depends on the rules only).
     annulus: Vec<u32>,
     annulus_rules: Option<(f64, f64, f64)>,
 }
+
+const OUTSIDE: u32 = u32::MAX;
 
 /// Which semantic ids an object may stand on: the split's surfaces, and ids of the same
 /// learning class (lane marking is road). Built once per run.
@@ -162,8 +165,8 @@ impl AllowedSurfaces {
 }
 
 impl SurfaceGrid {
-    /// Index another scan, reusing this grid's memory.
-    pub fn rebuild(
+    /// Start indexing a scan: each point's cell and whether it is allowed surface.
+    pub fn compute_keys(
         &mut self,
         points: &[Point],
         labels: &[Label],
@@ -190,54 +193,66 @@ impl SurfaceGrid {
                 .collect();
             self.annulus_rules = Some(key);
         }
-        let inv = 1.0 / cell;
         self.allowed.clear();
         self.allowed
             .extend(labels.iter().map(|&l| surfaces.contains(l)));
-        const OUTSIDE: u32 = u32::MAX;
-        let lim = n as f64;
-        self.cells.clear();
-        // Branch-free, so the loop vectorises: clamp in floating point, then convert.
-        self.cells.extend(points.iter().map(|p| {
+        let (inv, lim) = (1.0 / cell, n as f64);
+        self.cells.resize(points.len(), 0);
+        // Branch-free over two slices, so the loop vectorises: clamp in floating point (by
+        // comparison; the input is finite), then convert.
+        for (c, p) in self.cells.iter_mut().zip(points) {
             let (x, y) = (p[0] as f64 + half, p[1] as f64 + half);
-            // max/min (not clamp) also map NaN to a bound.
-            let (fx, fy) = ((x * inv).max(-1.0).min(lim), (y * inv).max(-1.0).min(lim));
+            let clamp = |v: f64| {
+                let v = if v > -1.0 { v } else { -1.0 };
+                if v < lim {
+                    v
+                } else {
+                    lim
+                }
+            };
+            let (fx, fy) = (clamp(x * inv), clamp(y * inv));
             let inside = (x >= 0.0) & (y >= 0.0) & (fx < lim) & (fy < lim);
-            // SAFETY: fx and fy are in [-1, n] and not NaN, so they fit an i32; truncation is
-            // the floor on [0, n). (A plain `as` adds saturation checks, half the loop's cost.)
+            // SAFETY: fx and fy are in [-1, n] (a NaN would also have been mapped to a bound:
+            // every comparison with it is false), so they fit an i32; truncation is the floor
+            // on [0, n). (A plain `as` adds saturation checks, half the loop's cost.)
             let (i, j) = unsafe { (fx.to_int_unchecked::<i32>(), fy.to_int_unchecked::<i32>()) };
-            if inside {
+            *c = if inside {
                 j as u32 * n as u32 + i as u32
             } else {
                 OUTSIDE
-            }
-        }));
-        let start = &mut self.start;
-        start.clear();
-        start.resize(n * n + 1, 0);
-        let has_allowed = &mut self.has_allowed;
-        has_allowed.clear();
-        has_allowed.resize(n * n, false);
-        for (&k, &a) in self.cells.iter().zip(&self.allowed) {
-            if k != OUTSIDE {
-                start[k as usize + 1] += 1;
-                has_allowed[k as usize] |= a;
-            }
+            };
         }
-        prefix_sum(start);
-        // Fill cell k from its end backwards, so `start` ends up where it began.
-        self.order.clear();
-        self.order.resize(start[n * n] as usize, 0);
-        for (i, &k) in self.cells.iter().enumerate().rev() {
-            if k != OUTSIDE {
-                let slot = &mut start[k as usize + 1];
-                *slot -= 1;
-                self.order[*slot as usize] = i as u32;
-            }
+        self.points_of.reset(n * n);
+        self.has_allowed.clear();
+        self.has_allowed.resize(n * n, false);
+    }
+
+    /// Count point `i` (after `compute_keys`).
+    #[inline]
+    pub fn count(&mut self, i: usize) {
+        let k = self.cells[i];
+        if k != OUTSIDE {
+            self.points_of.count(k);
+            self.has_allowed[k as usize] |= self.allowed[i];
         }
-        // start[k + 1] now holds cell k's start; shift back by one.
-        start.copy_within(1.., 0);
-        start[n * n] = self.order.len() as u32;
+    }
+
+    pub fn offsets(&mut self) {
+        self.points_of.offsets();
+    }
+
+    /// Place point `i` (after `offsets`, in descending index order).
+    #[inline]
+    pub fn place(&mut self, i: usize) {
+        let k = self.cells[i];
+        if k != OUTSIDE {
+            self.points_of.place(k, i as u32);
+        }
+    }
+
+    pub fn finish(&mut self) {
+        self.points_of.finish();
+        let has_allowed = &self.has_allowed;
         self.candidates.clear();
         self.candidates.extend(
             self.annulus
@@ -270,22 +285,11 @@ impl SurfaceGrid {
         let (i0, i1, j0, j1) = (to(x0), to(x1), to(y0), to(y1));
         for j in j0..=j1 {
             for i in i0..=i1 {
-                let k = j * self.n + i;
-                for &p in &self.order[self.start[k] as usize..self.start[k + 1] as usize] {
+                for &p in self.points_of.of(j * self.n + i) {
                     f(p as usize);
                 }
             }
         }
-    }
-}
-
-/// In-place inclusive prefix sum; the running total stays in a register (a loop that reads
-/// back the element it just stored waits on store forwarding every step).
-pub fn prefix_sum(counts: &mut [u32]) {
-    let mut acc = 0u32;
-    for c in counts {
-        acc += *c;
-        *c = acc;
     }
 }
 

@@ -4,6 +4,8 @@ use crate::io::Point;
 use crate::manifest::Sensor;
 use crate::math::{asin, atan2, sin_cos};
 
+use super::index::Buckets;
+
 /// Geometry of the H x W range image.
 #[derive(Debug, Clone, Copy)]
 pub struct Projection {
@@ -99,11 +101,10 @@ fn pseudo_angle(x: f64, y: f64) -> f64 {
 }
 
 /// Scan points bucketed by azimuth, so an object only looks at the points in its own sector.
-/// Its buffers are reused from scan to scan (`rebuild`).
+/// Built by `ScanIndex` into memory reused from scan to scan.
 #[derive(Default)]
 pub struct AzimuthIndex {
-    start: Vec<u32>,
-    order: Vec<u32>,
+    points_of: Buckets,
     buckets: Vec<u16>,
 }
 
@@ -120,39 +121,40 @@ pub fn azimuth_bucket(x: f64, y: f64) -> usize {
 }
 
 impl AzimuthIndex {
-    /// Index another scan, reusing this index's memory.
-    pub fn rebuild(&mut self, points: &[Point]) {
-        self.buckets.clear();
-        self.buckets.extend(
-            points
-                .iter()
-                .map(|p| azimuth_bucket(p[0] as f64, p[1] as f64) as u16),
-        );
-        let start = &mut self.start;
-        start.clear();
-        start.resize(AZIMUTH_BUCKETS + 1, 0);
-        for &b in &self.buckets {
-            start[b as usize + 1] += 1;
+    /// Start indexing a scan: each point's bucket.
+    pub fn compute_keys(&mut self, points: &[Point]) {
+        // Over two slices, so the loop vectorises.
+        self.buckets.resize(points.len(), 0);
+        for (b, p) in self.buckets.iter_mut().zip(points) {
+            *b = azimuth_bucket(p[0] as f64, p[1] as f64) as u16;
         }
-        super::place::prefix_sum(start);
-        // Fill each bucket from its end backwards (ascending index within a bucket), then
-        // shift `start` back into place.
-        self.order.clear();
-        self.order.resize(points.len(), 0);
-        for (i, &b) in self.buckets.iter().enumerate().rev() {
-            let slot = &mut start[b as usize + 1];
-            *slot -= 1;
-            self.order[*slot as usize] = i as u32;
-        }
-        start.copy_within(1.., 0);
-        start[AZIMUTH_BUCKETS] = points.len() as u32;
+        self.points_of.reset(AZIMUTH_BUCKETS);
+    }
+
+    #[inline]
+    pub fn count(&mut self, i: usize) {
+        self.points_of.count(self.buckets[i] as u32);
+    }
+
+    pub fn offsets(&mut self) {
+        self.points_of.offsets();
+    }
+
+    /// Place point `i` (after `offsets`, in descending index order).
+    #[inline]
+    pub fn place(&mut self, i: usize) {
+        self.points_of.place(self.buckets[i] as u32, i as u32);
+    }
+
+    pub fn finish(&mut self) {
+        self.points_of.finish();
     }
 
     /// Points in the marked buckets, in ascending index order within each bucket.
     pub fn points_in(&self, marked: &[bool; AZIMUTH_BUCKETS], mut f: impl FnMut(usize)) {
         for (b, &m) in marked.iter().enumerate() {
             if m {
-                for &i in &self.order[self.start[b] as usize..self.start[b + 1] as usize] {
+                for &i in self.points_of.of(b) {
                     f(i as usize);
                 }
             }

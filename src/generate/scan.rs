@@ -7,6 +7,7 @@ use crate::io::{Label, Point};
 use crate::manifest::{ClassTable, PlacementRules, SplitRules};
 use crate::math::hypot;
 
+use super::index::ScanIndex;
 use super::label::{object_labels, ObjectPoints};
 use super::models::{MeshCache, PreparedMesh};
 use super::occlude::ObjectLayer;
@@ -16,7 +17,7 @@ use super::place::{
 use super::project::{AzimuthIndex, Projection};
 use super::record::{FailureRecord, ObjectRecord, PoseRecord};
 use super::sample::{draw_objects, place_vertices, sample_surface, ObjectDraw, SurfaceSample};
-use super::shade::{object_intensity, ScanIntensity};
+use super::shade::object_intensity;
 
 /// Everything a scan needs that is the same for the whole run.
 pub struct Context<'a> {
@@ -54,8 +55,7 @@ struct Placement {
 #[derive(Default)]
 pub struct Workspace {
     layer: Option<ObjectLayer>,
-    grid: SurfaceGrid,
-    azimuth: AzimuthIndex,
+    index: ScanIndex,
     scratch: Scratch,
 }
 
@@ -82,33 +82,20 @@ pub fn generate_scan(
     }
     let layer = ws.layer.as_mut().expect("just made");
     layer.reset();
-    ws.grid.rebuild(points, labels, ctx.surfaces, ctx.rules);
-    ws.azimuth.rebuild(points);
-    insert(
-        ctx,
-        points,
-        labels,
-        draws,
-        &ws.grid,
-        &ws.azimuth,
-        layer,
-        &mut ws.scratch,
-        rng,
-    )
+    ws.index.rebuild(points, labels, ctx.surfaces, ctx.rules);
+    insert(ctx, points, draws, &ws.index, layer, &mut ws.scratch, rng)
 }
 
-#[allow(clippy::too_many_arguments)]
 fn insert(
     ctx: &Context,
     points: &[Point],
-    labels: &[Label],
     draws: Vec<ObjectDraw>,
-    grid: &SurfaceGrid,
-    azimuth: &AzimuthIndex,
+    index: &ScanIndex,
     layer: &mut ObjectLayer,
     scratch: &mut Scratch,
     rng: &mut ChaCha8Rng,
 ) -> Result<GeneratedScan> {
+    let (grid, azimuth) = (&index.grid, &index.azimuth);
     // place + project + occlude, one object after the other.
     let mut placements: Vec<Placement> = Vec::new();
     let mut failures = Vec::new();
@@ -152,7 +139,7 @@ fn insert(
     let removed_per_object = layer.removed_scan_points(points, azimuth, &mut removed);
 
     // re-project one point per won cell, and shade it.
-    let scan_intensity = ScanIntensity::of(points);
+    let scan_intensity = &index.intensity;
     let mut shaded = Vec::with_capacity(placements.len());
     for (k, pl) in placements.iter().enumerate() {
         let proj = layer.projection();
@@ -175,7 +162,7 @@ fn insert(
             class.rho,
             ctx.classes.rho_mean,
             ctx.classes.noise_sigma_fraction,
-            &scan_intensity,
+            scan_intensity,
             &beams,
             &normals,
             rng,
@@ -190,7 +177,7 @@ fn insert(
     }
 
     // label: the objects get the anomaly label and fresh instance ids.
-    let object_labels = object_labels(labels, shaded.len(), ctx.anomaly_label)?;
+    let object_labels = object_labels(index.max_instance, shaded.len(), ctx.anomaly_label)?;
     let object_points: Vec<ObjectPoints> = shaded
         .into_iter()
         .zip(&object_labels)

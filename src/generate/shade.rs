@@ -3,29 +3,12 @@
 use crate::math::gaussian;
 use rand_chacha::ChaCha8Rng;
 
-/// Intensity statistics of the real scan the objects go into.
-#[derive(Debug, Clone, Copy)]
+/// Intensity statistics of the real scan the objects go into (computed by `ScanIndex`).
+#[derive(Debug, Clone, Copy, Default)]
 pub struct ScanIntensity {
     pub mean: f64,
     pub min: f64,
     pub max: f64,
-}
-
-impl ScanIntensity {
-    pub fn of(points: &[crate::io::Point]) -> Self {
-        let (mut sum, mut lo, mut hi) = (0.0f64, f64::INFINITY, f64::NEG_INFINITY);
-        for p in points {
-            let i = p[3] as f64;
-            sum += i;
-            lo = lo.min(i);
-            hi = hi.max(i);
-        }
-        ScanIntensity {
-            mean: sum / points.len().max(1) as f64,
-            min: lo,
-            max: hi,
-        }
-    }
 }
 
 /// i = ρ |⟨n, r̂⟩| / d², scaled so the object's mean is scan_mean · ρ / ρ̄, plus
