@@ -3,8 +3,9 @@
 
 use crate::io::Point;
 
+use super::index::ScanIndex;
 use super::place::Rejection;
-use super::project::{column_buckets, mark_buckets, AzimuthIndex, Projection, AZIMUTH_BUCKETS};
+use super::project::{column_buckets, mark_buckets, Projection, AZIMUTH_BUCKETS};
 use super::sample::SurfaceSample;
 
 /// The object layer of the range image: which object won each cell, at what range, with
@@ -85,7 +86,7 @@ impl ObjectLayer {
         placed: &[[f64; 3]],
         triangles: &[[u32; 3]],
         points: &[Point],
-        azimuth: &AzimuthIndex,
+        index: &ScanIndex,
         min_visible: usize,
     ) -> Result<usize, Rejection> {
         self.attempt += 1;
@@ -117,7 +118,7 @@ impl ObjectLayer {
             &mut self.scan_known,
             &self.stamp,
         );
-        azimuth.points_in(&marked, |i| {
+        index.points_in(&marked, |i| {
             let (c, r) = proj.cell_of_point(&points[i]);
             if st[c] == stamp && !scan_known[c] && r < scan_min[c] {
                 scan_min[c] = r;
@@ -189,12 +190,12 @@ impl ObjectLayer {
     pub fn removed_scan_points(
         &self,
         points: &[Point],
-        azimuth: &AzimuthIndex,
+        index: &ScanIndex,
         removed: &mut Vec<u32>,
     ) -> Vec<usize> {
         removed.clear();
         let mut per_object = vec![0; self.cells_of.len()];
-        azimuth.points_in(&self.marked, |i| {
+        index.points_in(&self.marked, |i| {
             let (c, _) = self.proj.cell_of_point(&points[i]);
             if self.owner[c] != 0 {
                 removed.push(i as u32);

@@ -227,14 +227,15 @@ impl SurfaceGrid {
         self.has_allowed.resize(n * n, false);
     }
 
-    /// Count point `i` (after `compute_keys`).
+    /// Count point `i` (after `compute_keys`); false if it lies beyond the grid.
     #[inline]
-    pub fn count(&mut self, i: usize) {
+    pub fn count(&mut self, i: usize) -> bool {
         let k = self.cells[i];
         if k != OUTSIDE {
             self.points_of.count(k);
             self.has_allowed[k as usize] |= self.allowed[i];
         }
+        k != OUTSIDE
     }
 
     pub fn offsets(&mut self) {
@@ -260,6 +261,17 @@ impl SurfaceGrid {
                 .copied()
                 .filter(|&k| has_allowed[k as usize]),
         );
+    }
+
+    /// (cell size, half width, cells per side): cell (i, j) covers
+    /// [i * cell - half, (i + 1) * cell - half) x [j * cell - half, (j + 1) * cell - half).
+    pub fn geometry(&self) -> (f64, f64, usize) {
+        (self.cell, self.half, self.n)
+    }
+
+    #[inline]
+    pub fn points_in_cell(&self, k: usize) -> &[u32] {
+        self.points_of.of(k)
     }
 
     pub fn candidate_cells(&self) -> usize {

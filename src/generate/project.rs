@@ -4,8 +4,6 @@ use crate::io::Point;
 use crate::manifest::Sensor;
 use crate::math::{asin, atan2, sin_cos};
 
-use super::index::Buckets;
-
 /// Geometry of the H x W range image.
 #[derive(Debug, Clone, Copy)]
 pub struct Projection {
@@ -100,19 +98,17 @@ fn pseudo_angle(x: f64, y: f64) -> f64 {
     }
 }
 
-/// Scan points bucketed by azimuth, so an object only looks at the points in its own sector.
-/// Built by `ScanIndex` into memory reused from scan to scan.
-#[derive(Default)]
-pub struct AzimuthIndex {
-    points_of: Buckets,
-    buckets: Vec<u16>,
-}
-
 pub const AZIMUTH_BUCKETS: usize = 1024;
 
+/// The azimuth bucket of a direction in the ground plane (a monotone stand-in for atan2).
 #[inline]
 pub fn azimuth_bucket(x: f64, y: f64) -> usize {
-    let b = (pseudo_angle(x, y) * (AZIMUTH_BUCKETS as f64 / 4.0))
+    bucket_of_pseudo_angle(pseudo_angle(x, y))
+}
+
+#[inline]
+fn bucket_of_pseudo_angle(a: f64) -> usize {
+    let b = (a * (AZIMUTH_BUCKETS as f64 / 4.0))
         .max(0.0)
         .min((AZIMUTH_BUCKETS - 1) as f64);
     // SAFETY: b is in [0, AZIMUTH_BUCKETS - 1] and not NaN (max/min return the non-NaN
@@ -120,46 +116,41 @@ pub fn azimuth_bucket(x: f64, y: f64) -> usize {
     unsafe { b.to_int_unchecked::<i32>() as usize }
 }
 
-impl AzimuthIndex {
-    /// Start indexing a scan: each point's bucket.
-    pub fn compute_keys(&mut self, points: &[Point]) {
-        // Over two slices, so the loop vectorises.
-        self.buckets.resize(points.len(), 0);
-        for (b, p) in self.buckets.iter_mut().zip(points) {
-            *b = azimuth_bucket(p[0] as f64, p[1] as f64) as u16;
+/// The buckets the sector of an axis-aligned rectangle not containing the sensor covers, as
+/// (first, span) for `mark_buckets`, with one bucket of slack on each side for rounding;
+/// every bucket if the rectangle contains the sensor (or touches it).
+pub fn rectangle_buckets(x0: f64, x1: f64, y0: f64, y1: f64) -> (u16, u16) {
+    if x0 <= 0.0 && 0.0 <= x1 && y0 <= 0.0 && 0.0 <= y1 {
+        return (0, (AZIMUTH_BUCKETS - 1) as u16);
+    }
+    // Seen from outside, a rectangle spans less than half a turn (2 pseudo-angle units):
+    // measure its corners from the first one, on the circle.
+    let corners = [(x0, y0), (x1, y0), (x0, y1), (x1, y1)].map(|(x, y)| pseudo_angle(x, y));
+    let (mut lo, mut hi) = (0.0f64, 0.0f64);
+    for a in &corners[1..] {
+        let mut d = a - corners[0];
+        if d > 2.0 {
+            d -= 4.0;
+        } else if d <= -2.0 {
+            d += 4.0;
         }
-        self.points_of.reset(AZIMUTH_BUCKETS);
+        lo = lo.min(d);
+        hi = hi.max(d);
     }
-
-    #[inline]
-    pub fn count(&mut self, i: usize) {
-        self.points_of.count(self.buckets[i] as u32);
-    }
-
-    pub fn offsets(&mut self) {
-        self.points_of.offsets();
-    }
-
-    /// Place point `i` (after `offsets`, in descending index order).
-    #[inline]
-    pub fn place(&mut self, i: usize) {
-        self.points_of.place(self.buckets[i] as u32, i as u32);
-    }
-
-    pub fn finish(&mut self) {
-        self.points_of.finish();
-    }
-
-    /// Points in the marked buckets, in ascending index order within each bucket.
-    pub fn points_in(&self, marked: &[bool; AZIMUTH_BUCKETS], mut f: impl FnMut(usize)) {
-        for (b, &m) in marked.iter().enumerate() {
-            if m {
-                for &i in self.points_of.of(b) {
-                    f(i as usize);
-                }
-            }
+    let wrap = |a: f64| {
+        if a < 0.0 {
+            a + 4.0
+        } else if a >= 4.0 {
+            a - 4.0
+        } else {
+            a
         }
-    }
+    };
+    let b0 = bucket_of_pseudo_angle(wrap(corners[0] + lo));
+    let b1 = bucket_of_pseudo_angle(wrap(corners[0] + hi));
+    let first = (b0 + AZIMUTH_BUCKETS - 1) % AZIMUTH_BUCKETS;
+    let span = ((b1 + AZIMUTH_BUCKETS - b0) % AZIMUTH_BUCKETS + 2).min(AZIMUTH_BUCKETS - 1);
+    (first as u16, span as u16)
 }
 
 /// For each image column, the azimuth buckets its points can fall in (one bucket of slack on
@@ -182,8 +173,13 @@ pub fn column_buckets(proj: &Projection) -> Vec<(u16, u16)> {
 
 /// Mark `span + 1` buckets from `first` on, wrapping around.
 pub fn mark_buckets(marked: &mut [bool; AZIMUTH_BUCKETS], (first, span): (u16, u16)) {
+    for_each_bucket((first, span), |b| marked[b] = true);
+}
+
+/// The `span + 1` buckets from `first` on, wrapping around.
+pub fn for_each_bucket((first, span): (u16, u16), mut f: impl FnMut(usize)) {
     for k in 0..=span as usize {
-        marked[(first as usize + k) % AZIMUTH_BUCKETS] = true;
+        f((first as usize + k) % AZIMUTH_BUCKETS);
     }
 }
 

@@ -12,9 +12,9 @@ use super::label::{object_labels, ObjectPoints};
 use super::models::{MeshCache, PreparedMesh};
 use super::occlude::ObjectLayer;
 use super::place::{
-    fit_ground, free_space, AllowedSurfaces, Footprint, GroundPlane, Pose, Rejection, SurfaceGrid,
+    fit_ground, free_space, AllowedSurfaces, Footprint, GroundPlane, Pose, Rejection,
 };
-use super::project::{AzimuthIndex, Projection};
+use super::project::Projection;
 use super::record::{FailureRecord, ObjectRecord, PoseRecord};
 use super::sample::{draw_objects, place_vertices, sample_surface, ObjectDraw, SurfaceSample};
 use super::shade::object_intensity;
@@ -95,7 +95,6 @@ fn insert(
     scratch: &mut Scratch,
     rng: &mut ChaCha8Rng,
 ) -> Result<GeneratedScan> {
-    let (grid, azimuth) = (&index.grid, &index.azimuth);
     // place + project + occlude, one object after the other.
     let mut placements: Vec<Placement> = Vec::new();
     let mut failures = Vec::new();
@@ -106,8 +105,7 @@ fn insert(
             &draw,
             &mesh,
             points,
-            grid,
-            azimuth,
+            index,
             layer,
             &placements,
             scratch,
@@ -136,7 +134,7 @@ fn insert(
 
     // occlude: scan points in object-won cells are behind an object.
     let mut removed = Vec::new();
-    let removed_per_object = layer.removed_scan_points(points, azimuth, &mut removed);
+    let removed_per_object = layer.removed_scan_points(points, index, &mut removed);
 
     // re-project one point per won cell, and shade it.
     let scan_intensity = &index.intensity;
@@ -230,14 +228,13 @@ fn place_object(
     draw: &ObjectDraw,
     mesh: &PreparedMesh,
     points: &[Point],
-    grid: &SurfaceGrid,
-    azimuth: &AzimuthIndex,
+    index: &ScanIndex,
     layer: &mut ObjectLayer,
     placed_so_far: &[Placement],
     scratch: &mut Scratch,
     rng: &mut ChaCha8Rng,
 ) -> Result<(Pose, Footprint, GroundPlane, usize), Rejection> {
-    let rules = ctx.rules;
+    let (rules, grid) = (ctx.rules, &index.grid);
     let scale = draw.size_m / mesh.max_extent;
     let (lo, hi) = mesh.mesh.bounds();
     let (hx, hy, height) = (
@@ -309,7 +306,7 @@ fn place_object(
                 &scratch.placed,
                 &mesh.mesh.triangles,
                 points,
-                azimuth,
+                index,
                 rules.min_visible_points,
             )?;
             Ok((pose, ground))
