@@ -1,4 +1,4 @@
-//! One scan through the protocol: sample, place, project, occlude, shade, label.
+//! One scan through the protocol: sample, (index), place, project, occlude, shade, label.
 
 use rand_chacha::ChaCha8Rng;
 
@@ -82,6 +82,7 @@ pub fn generate_scan(
     }
     let layer = ws.layer.as_mut().expect("just made");
     layer.reset();
+    // index: what the stages look up in the base scan, built once per scan.
     ws.index.rebuild(points, labels, ctx.surfaces, ctx.rules);
     insert(ctx, points, draws, &ws.index, layer, &mut ws.scratch, rng)
 }
