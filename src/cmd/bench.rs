@@ -111,11 +111,12 @@ pub fn run(args: Args) -> Result<()> {
         ("generate, single split (40 %)", &single, "0.4"),
     ] {
         let out = args.out.join("gen");
-        // Best of two; the old output is cleared and flushed to disk first, untimed, so the
-        // kernel's write-back of earlier runs does not land in this one.
+        // Best of five (this VM's timings swing by a third from run to run); the old output is
+        // cleared and flushed to disk first, untimed, so the kernel's write-back of earlier
+        // runs does not land in this one.
         let time = |jobs| -> Result<f64> {
             let mut best = f64::INFINITY;
-            for _ in 0..2 {
+            for _ in 0..5 {
                 let opts = options(m, "single", &base, &modelnet, &out);
                 let _ = Command::new("sync").status();
                 best = best.min(secs(|| {
