@@ -106,6 +106,7 @@ pub fn run(args: Args) -> Result<()> {
         .anomalous_fraction = 1.0;
     let single = Manifest::load("semantickitti-ood")?;
     let reference = args.reference.join("ref_generate.py");
+    let mut whole_process = Vec::new();
     for (label, m, p) in [
         ("generate, every scan gets an object", &every, "1.0"),
         ("generate, single split (40 %)", &single, "0.4"),
@@ -129,7 +130,8 @@ pub fn run(args: Args) -> Result<()> {
         let r = if reference.exists() {
             let ro = args.out.join("ref-gen");
             let _ = std::fs::remove_dir_all(&ro);
-            let (_, stdout) = python(&reference, &[&base, &modelnet, &ro], &["--p", p])?;
+            let (whole, stdout) = python(&reference, &[&base, &modelnet, &ro], &["--p", p])?;
+            whole_process.push((label, whole, t1));
             // "N scans in T s (M ms/scan)": the script's own timing of its loop.
             stdout
                 .split(" in ")
@@ -217,5 +219,18 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(a) = agree {
         println!("\nscore: largest difference to ref_score.py over AUROC / AP / FPR@95: {a:.2e} (percentage points)");
     }
+    // The reference's loop timing leaves out its imports, its mesh loading and its SHA256SUMS
+    // pass; its whole process includes them, as our timed run does.
+    if !whole_process.is_empty() {
+        println!();
+    }
+    for (label, whole, ours) in whole_process {
+        println!(
+            "{label}: ref_generate.py whole process {whole:.2} s (imports, mesh loading and \
+             its SHA256SUMS pass included), {:.1}x our 1-thread run",
+            whole / ours
+        );
+    }
+
     Ok(())
 }
