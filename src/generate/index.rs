@@ -1,6 +1,6 @@
-//! Before the stages: index the base scan once. One pass over its points feeds every index a
-//! stage asks of it: the surface grid (place), the points by azimuth (project, occlude), the
-//! intensity statistics (shade) and the highest instance id (label).
+//! Before the stages: index the base scan once, for everything a stage looks up in it: the
+//! surface grid (place), the points by azimuth (project, occlude), the intensity statistics
+//! (shade) and the highest instance id (label).
 
 use std::cell::Cell;
 
@@ -129,11 +129,12 @@ impl AzimuthIndex {
         marked: &[bool; AZIMUTH_BUCKETS],
         mut f: impl FnMut(usize),
     ) {
-        let q = self.query.get().wrapping_add(1);
+        let mut q = self.query.get().wrapping_add(1);
         if q == 0 {
+            // The stamps wrapped: start over.
             self.visited.iter().for_each(|v| v.set(0));
+            q = 1;
         }
-        let q = q.max(1);
         self.query.set(q);
         for (b, _) in marked.iter().enumerate().filter(|(_, &m)| m) {
             for &k in self.cells_of.of(b) {
@@ -156,7 +157,7 @@ impl AzimuthIndex {
 #[derive(Default)]
 pub struct ScanIndex {
     pub grid: SurfaceGrid,
-    pub azimuth: AzimuthIndex,
+    azimuth: AzimuthIndex,
     pub intensity: ScanIntensity,
     /// Highest instance id in the scan (inserted objects take the ids above it).
     pub max_instance: u16,
@@ -170,15 +171,13 @@ impl ScanIndex {
         surfaces: &AllowedSurfaces,
         rules: &PlacementRules,
     ) {
-        // Keys first, in a branch-free loop that vectorises.
-        self.grid.compute_keys(points, labels, surfaces, rules);
+        self.grid.rebuild(points, labels, surfaces, rules);
         self.azimuth.prepare(&self.grid);
-        // Then one pass for everything that is a chain.
-        let (grid, azimuth) = (&mut self.grid, &mut self.azimuth);
+        let (grid, azimuth) = (&self.grid, &mut self.azimuth);
         let (mut sum, mut lo, mut hi) = (0.0f64, f64::INFINITY, f64::NEG_INFINITY);
         let mut max_instance = 0u16;
         for (i, (p, l)) in points.iter().zip(labels).enumerate() {
-            if !grid.count(i) {
+            if grid.is_outside(i) {
                 azimuth.count_far(i, p);
             }
             let v = p[3] as f64;
@@ -199,11 +198,6 @@ impl ScanIndex {
             max: hi,
         };
         self.max_instance = max_instance;
-        grid.offsets();
-        for i in (0..points.len()).rev() {
-            grid.place(i);
-        }
-        grid.finish();
         azimuth.finish_far();
     }
 

@@ -247,27 +247,24 @@ fn process_scan(
     label: &Path,
     rec_path: &Path,
 ) -> Result<ScanRecord> {
-    let (record_points, scan_sha256, label_sha256, g) =
-        BUFFERS.with_borrow_mut(|(points, labels, ws)| -> Result<_> {
-            read_labeled_scan_into(&s.scan, &s.labels, points, labels)?;
-            let mut rng = rng::scan_stream(seed, &m.file.name, split, &s.sequence, &s.id);
-            let g = generate_scan(ctx, points, labels, ws, &mut rng)?;
-            let out = OutputScan::new(points, labels, &g.removed, &g.object_points);
-            let scan_sha256 = write_atomic_hashed(bin, |w| out.write_points(w))?;
-            let label_sha256 = write_atomic_hashed(label, |w| out.write_labels(w))?;
-            Ok(((points.len(), out.len()), scan_sha256, label_sha256, g))
-        })?;
-    let (base_points, points) = record_points;
-    let record = ScanRecord {
-        sequence: s.sequence.clone(),
-        id: s.id.clone(),
-        base_points,
-        points,
-        objects: g.objects,
-        failures: g.failures,
-        scan_sha256: hex(&scan_sha256),
-        label_sha256: hex(&label_sha256),
-    };
+    let record = BUFFERS.with_borrow_mut(|(points, labels, ws)| -> Result<_> {
+        read_labeled_scan_into(&s.scan, &s.labels, points, labels)?;
+        let mut rng = rng::scan_stream(seed, &m.file.name, split, &s.sequence, &s.id);
+        let g = generate_scan(ctx, points, labels, ws, &mut rng)?;
+        let out = OutputScan::new(points, labels, &g.removed, &g.object_points);
+        let scan_sha256 = write_atomic_hashed(bin, |w| out.write_points(w))?;
+        let label_sha256 = write_atomic_hashed(label, |w| out.write_labels(w))?;
+        Ok(ScanRecord {
+            sequence: s.sequence.clone(),
+            id: s.id.clone(),
+            base_points: points.len(),
+            points: out.len(),
+            objects: g.objects,
+            failures: g.failures,
+            scan_sha256: hex(&scan_sha256),
+            label_sha256: hex(&label_sha256),
+        })
+    })?;
     // The record is written last: its presence means the scan is finished.
     write_atomic_bytes(
         rec_path,

@@ -165,8 +165,9 @@ impl AllowedSurfaces {
 }
 
 impl SurfaceGrid {
-    /// Start indexing a scan: each point's cell and whether it is allowed surface.
-    pub fn compute_keys(
+    /// Index a scan, reusing this grid's memory: each point's cell, the points of each cell,
+    /// which cells hold allowed surface, and the proposal candidates.
+    pub fn rebuild(
         &mut self,
         points: &[Point],
         labels: &[Label],
@@ -223,36 +224,25 @@ impl SurfaceGrid {
             };
         }
         self.points_of.reset(n * n);
+        for &k in &self.cells {
+            if k != OUTSIDE {
+                self.points_of.count(k);
+            }
+        }
+        self.points_of.offsets();
+        for (i, &k) in self.cells.iter().enumerate().rev() {
+            if k != OUTSIDE {
+                self.points_of.place(k, i as u32);
+            }
+        }
+        self.points_of.finish();
         self.has_allowed.clear();
         self.has_allowed.resize(n * n, false);
-    }
-
-    /// Count point `i` (after `compute_keys`); false if it lies beyond the grid.
-    #[inline]
-    pub fn count(&mut self, i: usize) -> bool {
-        let k = self.cells[i];
-        if k != OUTSIDE {
-            self.points_of.count(k);
-            self.has_allowed[k as usize] |= self.allowed[i];
+        for (&k, &a) in self.cells.iter().zip(&self.allowed) {
+            if a && k != OUTSIDE {
+                self.has_allowed[k as usize] = true;
+            }
         }
-        k != OUTSIDE
-    }
-
-    pub fn offsets(&mut self) {
-        self.points_of.offsets();
-    }
-
-    /// Place point `i` (after `offsets`, in descending index order).
-    #[inline]
-    pub fn place(&mut self, i: usize) {
-        let k = self.cells[i];
-        if k != OUTSIDE {
-            self.points_of.place(k, i as u32);
-        }
-    }
-
-    pub fn finish(&mut self) {
-        self.points_of.finish();
         let has_allowed = &self.has_allowed;
         self.candidates.clear();
         self.candidates.extend(
@@ -261,6 +251,12 @@ impl SurfaceGrid {
                 .copied()
                 .filter(|&k| has_allowed[k as usize]),
         );
+    }
+
+    /// Whether point `i` of the indexed scan lies beyond the grid.
+    #[inline]
+    pub fn is_outside(&self, i: usize) -> bool {
+        self.cells[i] == OUTSIDE
     }
 
     /// (cell size, half width, cells per side): cell (i, j) covers
