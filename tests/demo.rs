@@ -59,21 +59,8 @@ fn synthetic_poss_and_nuscenes_run_through_their_manifests() {
         let base = dir.path().join(sensor);
         write_base_dataset(&base, &profile, 6, 4).unwrap();
         let out = dir.path().join(format!("{sensor}-out"));
-        let mut args = vec![
-            "generate",
-            "--manifest",
-            manifest,
-            "--split",
-            "multi",
-            "--base",
-            s(&base),
-            "--modelnet",
-            s(&modelnet),
-            "--out",
-            s(&out),
-            "--seed",
-            "5",
-        ];
+        let mut args = generate_cmd(manifest, "multi", &base, &modelnet, &out);
+        args.extend(["--seed", "5"]);
         if let Some(seq) = extra {
             args.extend(["--sequences", seq]);
         }

@@ -70,21 +70,8 @@ fn seeded_args<'a>(
     seed: &'a str,
     extra: &[&'a str],
 ) -> Vec<&'a str> {
-    let mut a = vec![
-        "generate",
-        "--manifest",
-        "semantickitti-ood",
-        "--split",
-        "multi",
-        "--base",
-        s(base),
-        "--modelnet",
-        s(modelnet),
-        "--out",
-        s(out),
-        "--seed",
-        seed,
-    ];
+    let mut a = generate_cmd("semantickitti-ood", "multi", base, modelnet, out);
+    a.extend(["--seed", seed]);
     a.extend_from_slice(extra);
     a
 }
@@ -281,19 +268,13 @@ fn generate_rejects_bad_input_by_name() {
     }
     assert!(failed > 0, "no seed selected a (malformed) model");
     // An unknown split.
-    let e = run_err(&[
-        "generate",
-        "--manifest",
+    let e = run_err(&generate_cmd(
         "semantickitti-ood",
-        "--split",
         "triple",
-        "--base",
-        s(&base),
-        "--modelnet",
-        s(&modelnet),
-        "--out",
-        s(&out),
-    ]);
+        &base,
+        &modelnet,
+        &out,
+    ));
     assert!(e.contains("triple"), "{e}");
 }
 

@@ -88,6 +88,19 @@ fn close(a: &Value, b: &Value, what: &str) {
     }
 }
 
+/// `score --dataset DS --predictions PRED --anomaly-label 2`, for more arguments to follow.
+fn score_args<'a>(ds: &'a Path, pred: &'a Path) -> Vec<&'a str> {
+    vec![
+        "score",
+        "--dataset",
+        s(ds),
+        "--predictions",
+        s(pred),
+        "--anomaly-label",
+        "2",
+    ]
+}
+
 #[test]
 fn matches_scikit_learn_and_stu_to_1e9() {
     let cases = golden("score_cases.json");
@@ -98,19 +111,8 @@ fn matches_scikit_learn_and_stu_to_1e9() {
         for protocol in ["stu", "all-scans"] {
             let r = &reference[format!("{name}/{protocol}")];
             let json = dir.path().join(format!("{protocol}.json"));
-            let mut args = vec![
-                "score",
-                "--dataset",
-                s(&ds),
-                "--predictions",
-                s(&pred),
-                "--anomaly-label",
-                "2",
-                "--protocol",
-                protocol,
-                "--json",
-                s(&json),
-            ];
+            let mut args = score_args(&ds, &pred);
+            args.extend(["--protocol", protocol, "--json", s(&json)]);
             if let Some(i) = &inst {
                 args.extend(["--instances", s(i)]);
             }
@@ -173,19 +175,9 @@ fn several_methods_give_one_row_each() {
         .unwrap();
     }
     let json = dir.path().join("r.json");
-    let out = run_ok(&[
-        "score",
-        "--dataset",
-        s(&ds),
-        "--predictions",
-        s(&pred),
-        "--predictions",
-        s(&copy),
-        "--anomaly-label",
-        "2",
-        "--json",
-        s(&json),
-    ]);
+    let mut args = score_args(&ds, &pred);
+    args.extend(["--predictions", s(&copy), "--json", s(&json)]);
+    let out = run_ok(&args);
     assert!(out.contains("pred") && out.contains("second"), "{out}");
     let r: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(r["methods"].as_array().unwrap().len(), 2);
@@ -204,15 +196,7 @@ fn bad_predictions_are_named_errors_and_print_no_metric() {
     let f = scores.join("000002.txt");
     let good = std::fs::read_to_string(&f).unwrap();
     let score = |extra: &[&str]| {
-        let mut a = vec![
-            "score",
-            "--dataset",
-            s(&ds),
-            "--predictions",
-            s(&pred),
-            "--anomaly-label",
-            "2",
-        ];
+        let mut a = score_args(&ds, &pred);
         a.extend_from_slice(extra);
         let o = run(&a);
         assert!(!o.status.success(), "score succeeded on bad input");
@@ -257,30 +241,14 @@ fn bad_predictions_are_named_errors_and_print_no_metric() {
     // Empty predictions folder.
     let empty = dir.path().join("empty");
     std::fs::create_dir_all(&empty).unwrap();
-    let o = run(&[
-        "score",
-        "--dataset",
-        s(&ds),
-        "--predictions",
-        s(&empty),
-        "--anomaly-label",
-        "2",
-    ]);
+    let o = run(&score_args(&ds, &empty));
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("empty predictions folder"));
     // No anomaly label and no dataset.json.
     let e = run_err(&["score", "--dataset", s(&ds), "--predictions", s(&pred)]);
     assert!(e.contains("--anomaly-label"), "{e}");
     // Restored, it scores.
-    run_ok(&[
-        "score",
-        "--dataset",
-        s(&ds),
-        "--predictions",
-        s(&pred),
-        "--anomaly-label",
-        "2",
-    ]);
+    run_ok(&score_args(&ds, &pred));
 }
 
 #[test]

@@ -60,6 +60,30 @@ pub fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+/// `generate --manifest M --split SPLIT --base B --modelnet MN --out O`, for more arguments
+/// to follow.
+pub fn generate_cmd<'a>(
+    manifest: &'a str,
+    split: &'a str,
+    base: &'a Path,
+    modelnet: &'a Path,
+    out: &'a Path,
+) -> Vec<&'a str> {
+    vec![
+        "generate",
+        "--manifest",
+        manifest,
+        "--split",
+        split,
+        "--base",
+        s(base),
+        "--modelnet",
+        s(modelnet),
+        "--out",
+        s(out),
+    ]
+}
+
 /// A manifest limited to the 7 classes the real ModelNet sample covers, every scan anomalous,
 /// written beside its tables in `dir`.
 pub fn real_class_manifest(dir: &Path, fraction: f64) -> PathBuf {
@@ -127,23 +151,8 @@ pub fn generate_real(
     extra: &[&str],
 ) -> String {
     let (base, modelnet) = (real.join("semantickitti"), real.join("modelnet"));
-    let mut args = vec![
-        "generate",
-        "--manifest",
-        s(manifest),
-        "--split",
-        split,
-        "--base",
-        s(&base),
-        "--modelnet",
-        s(&modelnet),
-        "--out",
-        s(out),
-        "--sequences",
-        "00",
-        "--limit",
-        "2",
-    ];
+    let mut args = generate_cmd(s(manifest), split, &base, &modelnet, out);
+    args.extend(["--sequences", "00", "--limit", "2"]);
     args.extend_from_slice(extra);
     run_ok(&args)
 }
