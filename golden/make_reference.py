@@ -47,7 +47,8 @@ def make_case(rng, n_scans, n_points, quantize=None, constant=None, with_objects
             scan["instances"] = ((pi << 16) | psem).astype(int).tolist()
         if with_semantics:
             flip = rng.random(n_points) < 0.2
-            pred = np.where(flip, rng.choice([40, 50, 10, 48], n_points), sem).astype(np.uint32)
+            # Flips include the unlabelled class 0 and the anomaly label (both learning class 0).
+            pred = np.where(flip, rng.choice([40, 50, 10, 48, 0, ANOMALY], n_points), sem).astype(np.uint32)
             scan["semantic"] = pred.astype(int).tolist()
         scans.append(scan)
     return scans
@@ -115,7 +116,8 @@ def reference(case, protocol, labels_toml):
         rec = tp / max(tp + fn, 1e-15)
         out["object"] = {"tp": tp, "fp": fp, "fn": fn, "sq": 100 * sq, "rq": 100 * rq, "pq": 100 * sq * rq, "recall_q": 100 * rec, "uq": 100 * sq * rec}
     if "semantic" in case[0]:
-        c = conf.copy(); c[0, :] = 0; c[:, 0] = 0
+        # semantic-kitti-api iouEval.getStats: conf[pred, gt], only the ignored gt column zeroed.
+        c = conf.copy(); c[:, 0] = 0
         tp = np.diag(c).astype(float); fp = c.sum(1) - tp; fn = c.sum(0) - tp
         iou = tp / (tp + fp + fn + 1e-15)
         out["miou"] = 100 * iou[1:].mean()

@@ -1,6 +1,10 @@
-//! Semantic mIoU with the semantic-kitti-api conventions: a confusion matrix over learning
-//! classes, the ignored class 0 removed from both axes, IoU = tp / (tp + fp + fn + 1e-15), so a
-//! class absent from prediction and ground truth counts as 0.
+//! Semantic mIoU with the semantic-kitti-api conventions (`auxiliary/np_ioueval.py`,
+//! `iouEval.getStats`): a confusion matrix `conf[pred, gt]` over learning classes in which only
+//! the ground-truth column of the ignored class 0 is zeroed (`conf[:, ignore] = 0`). A point
+//! whose ground truth is ignored counts nowhere; a labelled point predicted as the ignored class
+//! (class 0, or the anomaly label, which maps to 0) is a false negative of its true class.
+//! IoU = tp / (tp + fp + fn + 1e-15), averaged over every class but 0, so a class absent from
+//! prediction and ground truth counts as 0.
 
 use serde::Serialize;
 
@@ -35,13 +39,8 @@ impl Confusion {
     }
     pub fn metrics(&self, names: &[String]) -> SemanticMetrics {
         let n = self.n;
-        let at = |p: usize, g: usize| {
-            if p == 0 || g == 0 {
-                0
-            } else {
-                self.conf[p * n + g]
-            }
-        };
+        // conf[:, ignore] = 0: only the ground-truth-ignored column goes.
+        let at = |p: usize, g: usize| if g == 0 { 0 } else { self.conf[p * n + g] };
         let mut per_class = Vec::new();
         for (c, name) in names.iter().enumerate().take(n).skip(1) {
             let tp = at(c, c) as f64;
@@ -58,19 +57,35 @@ impl Confusion {
 mod tests {
     use super::*;
 
+    fn names(n: usize) -> Vec<String> {
+        (0..n).map(|k| format!("c{k}")).collect()
+    }
+
+    /// The worked example of the semantic-kitti-api convention: ground truth [1,1,1,1,2,2],
+    /// prediction [1,1,0,0,2,2]. The two points predicted as the ignored class are false
+    /// negatives of class 1: IoU(1) = 2 / (2 + 0 + 2) = 0.50, IoU(2) = 1.
     #[test]
-    fn ignored_class_and_absent_classes() {
-        let names: Vec<String> = ["ignore", "a", "b", "c"]
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
+    fn prediction_of_the_ignored_class_is_a_false_negative() {
+        let (gt, pred) = ([1, 1, 1, 1, 2, 2], [1, 1, 0, 0, 2, 2]);
+        let mut c = Confusion::new(3);
+        for (p, g) in pred.iter().zip(&gt) {
+            c.add(*p, *g);
+        }
+        let m = c.metrics(&names(3));
+        assert!((m.per_class[0].1 - 50.0).abs() < 1e-9, "{:?}", m.per_class);
+        assert!((m.per_class[1].1 - 100.0).abs() < 1e-9);
+        assert!((m.miou - 75.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn ignored_ground_truth_and_absent_classes() {
         let mut c = Confusion::new(4);
         c.add(1, 1);
         c.add(1, 1);
-        c.add(2, 1); // a predicted as b
-        c.add(0, 2); // predicted ignore: dropped entirely (semantic-kitti-api)
-        c.add(2, 0); // ground truth ignore: dropped
-        let m = c.metrics(&names);
+        c.add(2, 1); // a predicted as b: fn of a, fp of b
+        c.add(2, 0); // ground truth ignored: counts nowhere
+        c.add(1, 0);
+        let m = c.metrics(&names(4));
         assert!((m.per_class[0].1 - 100.0 * 2.0 / 3.0).abs() < 1e-9);
         assert!(m.per_class[1].1.abs() < 1e-9);
         assert_eq!(m.per_class[2].1, 0.0); // class c absent from both
