@@ -87,19 +87,20 @@ pub fn sample_surface(
 ) {
     use std::f64::consts::{PI, TAU};
     out.clear();
-    const MAX_SUBDIV: usize = 400;
     angles.clear();
     angles.extend(
         placed
             .iter()
             .map(|v| [atan2(v[1], v[0]), atan2(v[2], hypot(v[0], v[1]))]),
     );
-    // Steps along an edge so that each spans at most half a cell in both directions.
+    // Steps along an edge so that each spans at most half a cell in both directions. No cap:
+    // the count is bounded by the edge's own angular span (at most half a turn in azimuth),
+    // so a large face near the sensor gets every step it needs.
     let steps = |p: [f64; 2], q: [f64; 2]| {
         let daz = (p[0] - q[0]).abs();
         let daz = if daz > PI { TAU - daz } else { daz };
         let cells = (daz / cell_az).max((p[1] - q[1]).abs() / cell_el);
-        ((2.0 * cells).ceil() as usize).clamp(1, MAX_SUBDIV)
+        ((2.0 * cells).ceil() as usize).max(1)
     };
     for (ti, t) in triangles.iter().enumerate() {
         let g = t.map(|i| angles[i as usize]);
@@ -159,6 +160,55 @@ pub fn norm(v: [f64; 3]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A 2.5 m x 2 m face standing square to the sensor, `d` metres in front of it (the
+    /// ground 1.73 m below): every cell whose centre ray hits the face holds a sample.
+    fn uncovered_cells_of_near_face(d: f64) -> (usize, usize) {
+        use crate::generate::project::Projection;
+        use crate::manifest::Sensor;
+        let proj = Projection::new(&Sensor {
+            beams: 64,
+            fov_up_deg: 3.0,
+            fov_down_deg: -25.0,
+            width: 2048,
+        });
+        let (y0, y1, z0, z1) = (-1.25, 1.25, -1.73, 0.27);
+        let placed = [[d, y0, z0], [d, y1, z0], [d, y1, z1], [d, y0, z1]];
+        let tris = [[0, 1, 2], [0, 2, 3]];
+        let (mut angles, mut out) = (Vec::new(), Vec::new());
+        sample_surface(&placed, &tris, proj.cell_size(), &mut angles, &mut out);
+        let sampled: std::collections::BTreeSet<usize> = out
+            .iter()
+            .map(|s| proj.cell(s.p[0], s.p[1], s.p[2]).0)
+            .collect();
+        let (mut covered, mut missing) = (0, 0);
+        for cell in 0..proj.h * proj.w {
+            let (el, az) = proj.cell_angles(cell);
+            let dir = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
+            if dir[0] <= 0.0 {
+                continue;
+            }
+            let t = d / dir[0];
+            let (y, z) = (t * dir[1], t * dir[2]);
+            if y > y0 && y < y1 && z > z0 && z < z1 {
+                covered += 1;
+                missing += !sampled.contains(&cell) as usize;
+            }
+        }
+        (covered, missing)
+    }
+
+    #[test]
+    fn a_large_face_near_the_sensor_leaves_no_covered_cell_empty() {
+        for d in [1.8, 3.0] {
+            let (covered, missing) = uncovered_cells_of_near_face(d);
+            assert!(covered > 1000, "{covered} cells covered at {d} m");
+            assert_eq!(
+                missing, 0,
+                "{missing} of {covered} covered cells without a sample at {d} m"
+            );
+        }
+    }
 
     #[test]
     fn every_covered_cell_receives_samples() {
