@@ -39,4 +39,15 @@ impl Error {
     pub fn usage(message: impl Into<String>) -> Self {
         Error::Usage(message.into())
     }
+
+    /// A usage error raised while working on one scan becomes an error about that scan.
+    pub fn in_scan(self, scan: &Path) -> Self {
+        match self {
+            Error::Usage(message) => Error::Invalid {
+                path: scan.to_path_buf(),
+                message,
+            },
+            other => other,
+        }
+    }
 }

@@ -20,12 +20,18 @@ impl ScanRef {
     }
 }
 
-/// Folder holding the sequence (or scene) folders of a base dataset.
-fn sequences_root(base: &Path, layout: BaseLayout) -> PathBuf {
-    let seq = base.join("sequences");
-    match layout {
-        BaseLayout::SceneFolders if !seq.is_dir() => base.to_path_buf(),
-        _ => seq,
+/// Folder holding the sequence (or scene) folders of a base dataset: `base/sequences`, or
+/// `base/dataset/sequences` (SemanticKITTI and SemanticPOSS as downloaded, given their top
+/// folder), or for scene folders (nuscenes2kitti writes `<out>/0003/velodyne`) `base` itself.
+pub fn sequences_root(base: &Path, layout: BaseLayout) -> PathBuf {
+    let candidates = [
+        base.join("sequences"),
+        base.join("dataset").join("sequences"),
+    ];
+    match candidates.iter().find(|c| c.is_dir()) {
+        Some(c) => c.clone(),
+        None if layout == BaseLayout::SceneFolders => base.to_path_buf(),
+        None => candidates[0].clone(),
     }
 }
 
@@ -91,7 +97,10 @@ pub fn list_scans(
     sequences: Option<&[String]>,
 ) -> Result<Vec<ScanRef>> {
     let seqs = match sequences {
-        Some(s) => s.to_vec(),
+        Some(s) => {
+            require_sequences(base, layout, s, None)?;
+            s.to_vec()
+        }
         None => sequences_present(base, layout)?,
     };
     let mut out = Vec::new();
@@ -102,18 +111,61 @@ pub fn list_scans(
     Ok(out)
 }
 
-/// Guess the layout of a folder: a POSS `tag` folder, scene-named folders, or SemanticKITTI.
+/// Every listed sequence must have its `velodyne` folder; otherwise the error says how many
+/// and which are missing, and how to select a subset (`subset_hint`: an example list).
+pub fn require_sequences(
+    base: &Path,
+    layout: BaseLayout,
+    listed: &[String],
+    subset_hint: Option<&str>,
+) -> Result<()> {
+    let root = sequences_root(base, layout);
+    let missing: Vec<&str> = listed
+        .iter()
+        .filter(|s| !root.join(s).join("velodyne").is_dir())
+        .map(String::as_str)
+        .collect();
+    if missing.is_empty() {
+        return Ok(());
+    }
+    const SHOWN: usize = 5;
+    let more = if missing.len() > SHOWN {
+        format!(", ... ({} more)", missing.len() - SHOWN)
+    } else {
+        String::new()
+    };
+    let present = sequences_present(base, layout).unwrap_or_default();
+    Err(Error::invalid(
+        &root,
+        format!(
+            "{} of the {} listed sequences have no <sequence>/velodyne folder here: {}{more} \
+             (present: {}). --sequences selects a subset{}",
+            missing.len(),
+            listed.len(),
+            missing[..missing.len().min(SHOWN)].join(", "),
+            if present.is_empty() {
+                "none".to_string()
+            } else {
+                present.join(", ")
+            },
+            subset_hint.map_or(String::new(), |h| format!(", e.g. --sequences {h}")),
+        ),
+    ))
+}
+
+/// Guess the layout of a folder: a POSS `tag` folder, nuscenes2kitti's four-digit scene
+/// folders (or scene folders at the top), or SemanticKITTI.
 pub fn detect_layout(base: &Path) -> BaseLayout {
-    let root = base.join("sequences");
-    let dirs = read_dir_sorted(if root.is_dir() { &root } else { base }).unwrap_or_default();
+    let root = sequences_root(base, BaseLayout::SceneFolders);
+    let dirs = read_dir_sorted(&root).unwrap_or_default();
+    let four_digits = |d: &PathBuf| {
+        d.file_name()
+            .and_then(|n| n.to_str())
+            .is_some_and(|n| n.len() == 4 && n.bytes().all(|b| b.is_ascii_digit()))
+    };
     if dirs.iter().any(|d| d.join("tag").is_dir()) {
         BaseLayout::Semanticposs
-    } else if !root.is_dir()
-        || dirs.iter().any(|d| {
-            d.file_name()
-                .is_some_and(|n| n.to_string_lossy().starts_with("scene-"))
-        })
-    {
+    } else if root == base || dirs.iter().any(four_digits) {
         BaseLayout::SceneFolders
     } else {
         BaseLayout::Semantickitti

@@ -3,6 +3,7 @@
 //! The protocol is `PROTOCOL.md` of the project; dataset differences live in `manifests/`.
 
 pub mod baselines;
+pub mod dataset;
 pub mod error;
 pub mod generate;
 pub mod inspect;
@@ -14,6 +15,7 @@ pub mod mesh;
 pub mod modelnet;
 pub mod score;
 pub mod synth;
+pub mod verify;
 pub mod viz;
 
 pub use error::{Error, Result};

@@ -17,6 +17,7 @@ enum Command {
     Score(cmd::score::Args),
     Demo(cmd::demo::Args),
     Visualize(cmd::visualize::Args),
+    Verify(cmd::verify::Args),
     /// Time generate and score against the NumPy references.
     Bench(cmd::bench::Args),
 }
@@ -29,6 +30,7 @@ fn main() {
         Command::Score(a) => cmd::score::run(a),
         Command::Demo(a) => cmd::demo::run(a),
         Command::Visualize(a) => cmd::visualize::run(a),
+        Command::Verify(a) => cmd::verify::run(a),
         Command::Bench(a) => cmd::bench::run(a),
     };
     if let Err(e) = result {

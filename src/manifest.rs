@@ -68,6 +68,9 @@ pub enum SamplingMode {
 pub struct Base {
     pub layout: BaseLayout,
     pub sequences: Vec<String>,
+    /// An example `--sequences` list for a subset, shown when listed sequences are missing.
+    #[serde(default)]
+    pub subset_hint: Option<String>,
 }
 
 /// The spherical range image of the sensor (PROTOCOL.md section 4).
@@ -285,8 +288,10 @@ pub struct Manifest {
     pub sha256: String,
     /// The manifest text as read.
     pub text: String,
-    /// The label table text (recorded in dataset.json so scoring knows the learning map).
+    /// The texts of the three tables, as read (recorded in dataset.json).
     pub label_text: String,
+    pub class_text: String,
+    pub refl_text: String,
 }
 
 impl Manifest {
@@ -339,18 +344,32 @@ impl Manifest {
         let file: ManifestFile =
             toml::from_str(text).map_err(|e| Error::invalid(origin, format!("manifest: {e}")))?;
         let label_text = read(&file.label_table)?;
-        let labels: LabelTable = toml::from_str(&label_text).map_err(|e| {
-            Error::invalid(origin, format!("label table {}: {e}", file.label_table))
-        })?;
         let class_text = read(
             file.class_table
                 .as_deref()
                 .unwrap_or("modelnet40-classes.toml"),
         )?;
         let refl_text = read(file.reflectivity.as_deref().unwrap_or("reflectivity.toml"))?;
-        let classes = ClassTable::parse(&class_text, &refl_text, origin)?;
+        Self::from_texts(text, &label_text, &class_text, &refl_text, origin)
+    }
+
+    /// A manifest from its text and the texts of its three tables (as `dataset.json` records
+    /// them).
+    pub fn from_texts(
+        text: &str,
+        label_text: &str,
+        class_text: &str,
+        refl_text: &str,
+        origin: &Path,
+    ) -> Result<Self> {
+        let file: ManifestFile =
+            toml::from_str(text).map_err(|e| Error::invalid(origin, format!("manifest: {e}")))?;
+        let labels: LabelTable = toml::from_str(label_text).map_err(|e| {
+            Error::invalid(origin, format!("label table {}: {e}", file.label_table))
+        })?;
+        let classes = ClassTable::parse(class_text, refl_text, origin)?;
         let mut h = Sha256::new();
-        for t in [text, &label_text, &class_text, &refl_text] {
+        for t in [text, label_text, class_text, refl_text] {
             h.update((t.len() as u64).to_le_bytes());
             h.update(t.as_bytes());
         }
@@ -361,7 +380,9 @@ impl Manifest {
             origin: origin.display().to_string(),
             sha256: hex(&h.finalize()),
             text: text.to_string(),
-            label_text: label_text.clone(),
+            label_text: label_text.to_string(),
+            class_text: class_text.to_string(),
+            refl_text: refl_text.to_string(),
         };
         m.validate().map_err(|msg| Error::invalid(origin, msg))?;
         Ok(m)

@@ -28,30 +28,25 @@ pub struct ObjectView {
 }
 
 impl ObjectView {
-    /// Read the objects of one `insertions.jsonl` line.
-    pub fn from_insertion(line: &serde_json::Value) -> Vec<ObjectView> {
-        let f = |v: &serde_json::Value| v.as_f64().unwrap_or(0.0);
-        line["objects"]
-            .as_array()
-            .map(|objs| {
-                objs.iter()
-                    .map(|o| ObjectView {
-                        class: o["class"].as_str().unwrap_or("?").to_string(),
-                        model: o["model"].as_str().unwrap_or("?").to_string(),
-                        points: o["points"].as_u64().unwrap_or(0) as usize,
-                        pose: Pose {
-                            x: f(&o["pose"]["x"]),
-                            y: f(&o["pose"]["y"]),
-                            z: f(&o["pose"]["z"]),
-                            yaw: f(&o["pose"]["yaw"]),
-                            scale: f(&o["scale"]),
-                        },
-                        half_extent: [f(&o["half_extent_m"][0]), f(&o["half_extent_m"][1])],
-                        height: f(&o["height_m"]),
-                    })
-                    .collect()
+    /// The objects of one `insertions.jsonl` line.
+    pub fn from_insertion(line: &crate::dataset::InsertionLine) -> Vec<ObjectView> {
+        line.objects
+            .iter()
+            .map(|o| ObjectView {
+                class: o.class.clone(),
+                model: o.model.clone(),
+                points: o.points,
+                pose: Pose {
+                    x: o.pose.x,
+                    y: o.pose.y,
+                    z: o.pose.z,
+                    yaw: o.pose.yaw,
+                    scale: o.scale,
+                },
+                half_extent: o.half_extent_m,
+                height: o.height_m,
             })
-            .unwrap_or_default()
+            .collect()
     }
 }
 
@@ -329,30 +324,21 @@ pub struct RecordOptions<'a> {
 /// Returns how many scans were recorded.
 pub fn record(o: &RecordOptions) -> Result<usize> {
     use crate::layout::list_scans;
-    use crate::manifest::{BaseLayout, ManifestFile};
-    let meta = o.dataset.join("dataset.json");
-    let (labels, sensor) = if meta.exists() {
-        let text = std::fs::read_to_string(&meta).map_err(|e| Error::io(&meta, e))?;
-        let v: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| Error::invalid(&meta, e.to_string()))?;
-        let labels: LabelTable = toml::from_str(v["label_table"].as_str().unwrap_or(""))
-            .map_err(|e| Error::invalid(&meta, format!("label_table: {e}")))?;
-        let m: ManifestFile = toml::from_str(v["manifest"].as_str().unwrap_or(""))
-            .map_err(|e| Error::invalid(&meta, format!("manifest: {e}")))?;
-        (labels, m.sensor)
-    } else {
-        let m = o
-            .manifest
-            .ok_or_else(|| Error::invalid(o.dataset, "no dataset.json here: pass --manifest"))?;
-        (m.labels.clone(), m.file.sensor)
+    use crate::manifest::BaseLayout;
+    let (labels, sensor) = match crate::dataset::DatasetJson::read_if_present(o.dataset)? {
+        Some(ds) => (ds.labels(o.dataset)?, ds.manifest_file(o.dataset)?.sensor),
+        None => {
+            let m = o.manifest.ok_or_else(|| {
+                Error::invalid(o.dataset, "no dataset.json here: pass --manifest")
+            })?;
+            (m.labels.clone(), m.file.sensor)
+        }
     };
     let mut insertions = std::collections::BTreeMap::new();
-    if o.dataset.join("insertions.jsonl").exists() {
-        for line in crate::generate::read_insertions(o.dataset)? {
-            insertions.insert(
-                line["scan"].as_str().unwrap_or("").to_string(),
-                ObjectView::from_insertion(&line),
-            );
+    if o.dataset.join(crate::dataset::INSERTIONS).exists() {
+        for line in crate::dataset::read_insertions(o.dataset)? {
+            let objects = ObjectView::from_insertion(&line);
+            insertions.insert(line.scan, objects);
         }
     }
     let mut scans = list_scans(o.dataset, BaseLayout::Semantickitti, None)?;

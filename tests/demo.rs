@@ -52,7 +52,7 @@ fn synthetic_poss_and_nuscenes_run_through_their_manifests() {
     write_modelnet_tree(&modelnet, &classes, 1).unwrap();
     for (sensor, manifest, extra, beams) in [
         ("semanticposs", "semanticposs-ood", None, 40usize),
-        ("nuscenes", "nuscenes-ood", Some("scene-0003"), 32),
+        ("nuscenes", "nuscenes-ood", Some("0003"), 32),
     ] {
         let profile = SensorProfile::builtin(sensor).unwrap();
         assert_eq!(profile.elevations_deg().len(), beams);
@@ -69,10 +69,8 @@ fn synthetic_poss_and_nuscenes_run_through_their_manifests() {
         let m = Manifest::load(manifest).unwrap();
         let placed = check_dataset(&m, "multi", &base, &out);
         assert!(placed >= 1, "{sensor}: no object placed in 6 multi scans");
-        let ds: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join("dataset.json")).unwrap())
-                .unwrap();
-        assert_eq!(ds["anomaly_label"], m.file.anomaly_label);
+        let ds = lidar_ood::dataset::DatasetJson::read(&out).unwrap();
+        assert_eq!(ds.anomaly_label, m.file.anomaly_label);
     }
     // The nuScenes anomaly is 100, not 2 (which is human.pedestrian.adult there).
     assert_eq!(

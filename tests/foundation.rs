@@ -325,13 +325,14 @@ fn layouts_enumerate_in_sorted_order() {
         "kitti/sequences/08/velodyne/000010.bin",
         "kitti/sequences/08/velodyne/000002.bin",
         "kitti/sequences/09/velodyne/000000.bin",
-        "nusc/scene-0012/velodyne/000001.bin",
-        "nusc/scene-0003/velodyne/000000.bin",
-        "poss/sequences/02/velodyne/000000.bin",
+        "nusc/0012/velodyne/000001.bin",
+        "nusc/0003/velodyne/000000.bin",
+        "nusc-seq/sequences/0003/velodyne/000000.bin",
+        "poss/dataset/sequences/02/velodyne/000000.bin",
     ] {
         write_bytes(&dir.path().join(f), &p);
     }
-    std::fs::create_dir_all(dir.path().join("poss/sequences/02/tag")).unwrap();
+    std::fs::create_dir_all(dir.path().join("poss/dataset/sequences/02/tag")).unwrap();
     let keys = |root: &str, layout| {
         lidar_ood::layout::list_scans(&dir.path().join(root), layout, None)
             .unwrap()
@@ -345,7 +346,15 @@ fn layouts_enumerate_in_sorted_order() {
     );
     assert_eq!(
         keys("nusc", BaseLayout::SceneFolders),
-        ["scene-0003/000000", "scene-0012/000001"]
+        ["0003/000000", "0012/000001"]
+    );
+    // nuscenes2kitti's scene folders directly in the base folder, or under sequences/; POSS
+    // (like SemanticKITTI) as downloaded, with its dataset/ folder.
+    assert_eq!(keys("nusc-seq", BaseLayout::SceneFolders), ["0003/000000"]);
+    assert_eq!(keys("poss", BaseLayout::Semanticposs), ["02/000000"]);
+    assert_eq!(
+        lidar_ood::layout::detect_layout(&dir.path().join("nusc-seq")),
+        BaseLayout::SceneFolders
     );
     assert_eq!(
         lidar_ood::layout::detect_layout(&dir.path().join("poss")),
@@ -363,6 +372,28 @@ fn layouts_enumerate_in_sorted_order() {
     .unwrap_err()
     .to_string();
     assert!(e.contains("07"), "{e}");
+    // Missing listed sequences: how many, which (the first few), and how to take a subset.
+    let listed: Vec<String> = [
+        "0003", "0012", "0013", "0014", "0015", "0016", "0017", "0018",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    let e = lidar_ood::layout::require_sequences(
+        &dir.path().join("nusc"),
+        BaseLayout::SceneFolders,
+        &listed,
+        Some("0103,0916"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("6 of the 8 listed sequences"), "{e}");
+    assert!(
+        e.contains("0013, 0014, 0015, 0016, 0017, ... (1 more)"),
+        "{e}"
+    );
+    assert!(e.contains("present: 0003, 0012"), "{e}");
+    assert!(e.contains("--sequences 0103,0916"), "{e}");
 }
 
 #[test]

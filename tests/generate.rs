@@ -3,7 +3,7 @@
 mod common;
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use common::*;
 use lidar_ood::manifest::Manifest;
@@ -26,10 +26,12 @@ fn real_scans_get_objects_on_the_real_road() {
         let summary = generate_real(&manifest, &real, split, &out, &["--seed", seed]);
         assert!(summary.contains("2 scans"), "{summary}");
         placed += check_dataset(&m, split, &base, &out);
-        let ds: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join("dataset.json")).unwrap())
-                .unwrap();
-        assert_eq!(ds["anomaly_label"], 2);
+        let ds = lidar_ood::dataset::DatasetJson::read(&out).unwrap();
+        assert_eq!(ds.anomaly_label, 2);
+        assert_eq!(
+            (ds.identity.split.as_str(), ds.identity.seed),
+            (split, seed.parse().unwrap())
+        );
         let sums = std::fs::read_to_string(out.join("SHA256SUMS")).unwrap();
         assert_eq!(sums.lines().count(), 6, "{sums}");
         assert!(!out.join("sequences/00/velodyne/000003.bin").exists());
@@ -38,20 +40,6 @@ fn real_scans_get_objects_on_the_real_road() {
         placed >= 5,
         "only {placed} objects placed on the real scans"
     );
-}
-
-fn synthetic_inputs(root: &Path, scans: usize) -> (PathBuf, PathBuf) {
-    let profile = lidar_ood::synth::SensorProfile::builtin("semantickitti").unwrap();
-    let base = root.join("base");
-    lidar_ood::synth::write_base_dataset(&base, &profile, scans, 11).unwrap();
-    let classes: Vec<String> = lidar_ood::manifest::ClassTable::builtin()
-        .classes
-        .iter()
-        .map(|c| c.name.clone())
-        .collect();
-    let modelnet = root.join("modelnet");
-    lidar_ood::synth::meshes::write_modelnet_tree(&modelnet, &classes, 2).unwrap();
-    (base, modelnet)
 }
 
 fn generate_args<'a>(
@@ -284,17 +272,10 @@ fn only_selected_models_are_parsed() {
     let (base, modelnet) = synthetic_inputs(dir.path(), 6);
     let first = dir.path().join("first");
     run_ok(&generate_args(&base, &modelnet, &first, &[]));
-    let used: std::collections::BTreeSet<String> = lidar_ood::generate::read_insertions(&first)
+    let used: std::collections::BTreeSet<String> = lidar_ood::dataset::read_insertions(&first)
         .unwrap()
         .iter()
-        .flat_map(|l| {
-            l["objects"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|o| o["model"].as_str().unwrap().to_string())
-                .collect::<Vec<_>>()
-        })
+        .flat_map(|l| l.objects.iter().map(|o| o.model.clone()))
         .collect();
     assert!(!used.is_empty());
     // Break every model no scan selected: the run must not notice, byte for byte.

@@ -49,15 +49,9 @@ fn recording_of_a_real_scan_with_an_object_decodes_with_rerun() {
             .copied()
             .unwrap_or(0)
     };
-    let lines = lidar_ood::generate::read_insertions(&out).unwrap();
-    let points: usize = lines
-        .iter()
-        .map(|l| l["points"].as_u64().unwrap() as usize)
-        .sum();
-    let objects: usize = lines
-        .iter()
-        .map(|l| l["objects"].as_array().unwrap().len())
-        .sum();
+    let lines = lidar_ood::dataset::read_insertions(&out).unwrap();
+    let points: usize = lines.iter().map(|l| l.points).sum();
+    let objects: usize = lines.iter().map(|l| l.objects.len()).sum();
     assert!(objects >= 1);
     let file_points: usize = ["000000", "000001"]
         .iter()

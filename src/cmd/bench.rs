@@ -66,6 +66,7 @@ fn options(m: &Manifest, split: &str, base: &Path, modelnet: &Path, out: &Path) 
         shard: None,
         limit: None,
         sequences: None,
+        force: false,
         on_scan: None,
     }
 }

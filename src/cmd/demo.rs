@@ -52,6 +52,7 @@ pub fn run(args: Args) -> lidar_ood::Result<()> {
             shard: None,
             limit: None,
             sequences: None,
+            force: false,
             on_scan: None,
         };
         let s = generate::run(&opts)?;

@@ -42,6 +42,10 @@ pub struct Args {
     /// Comma-separated sequences to use instead of the manifest's list.
     #[arg(long, value_delimiter = ',')]
     sequences: Option<Vec<String>>,
+    /// Start over an output folder that a run with other options made (its outputs are
+    /// removed first). Without it such a folder is refused and left as it is.
+    #[arg(long)]
+    force: bool,
 }
 
 pub fn run(args: Args) -> lidar_ood::Result<()> {
@@ -57,9 +61,10 @@ pub fn run(args: Args) -> lidar_ood::Result<()> {
         shard: args.shard,
         limit: args.limit,
         sequences: args.sequences,
+        force: args.force,
         on_scan: None,
     };
-    let total = generate::scan_list(&opts)?.len();
+    let total = generate::scans_of_this_process(&opts, generate::scan_list(&opts)?.len());
     let bar = ProgressBar::with_draw_target(Some(total as u64), ProgressDrawTarget::stderr());
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} scans {elapsed} eta {eta}")

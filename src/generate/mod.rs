@@ -21,9 +21,13 @@ use rayon::prelude::*;
 use serde::Serialize;
 use sha2::{Digest, Sha256};
 
+use crate::dataset::{
+    DatasetIdentity, DatasetJson, RecordedTables, RunIdentity, Statistics, DATASET_JSON,
+    INSERTIONS, SHA256SUMS, STATE_DIR,
+};
 use crate::error::{Error, Result};
 use crate::io::{read_labeled_scan_into, write_atomic_bytes, write_atomic_hashed, Label, Point};
-use crate::layout::{list_scans, ScanRef};
+use crate::layout::{list_scans, require_sequences, ScanRef};
 use crate::manifest::{hex, Manifest};
 use crate::modelnet::ModelIndex;
 
@@ -66,6 +70,9 @@ pub struct Options {
     pub limit: Option<usize>,
     /// Replace the manifest's sequence list (e.g. a synthetic base set).
     pub sequences: Option<Vec<String>>,
+    /// Start over a folder that an earlier run with another identity made (its outputs are
+    /// removed first; nothing is ever blended).
+    pub force: bool,
     /// Called once per finished scan (progress bars).
     pub on_scan: Option<Box<dyn Fn() + Sync>>,
 }
@@ -85,13 +92,18 @@ pub struct Summary {
     pub seconds: f64,
 }
 
+fn sequences(opts: &Options) -> Vec<String> {
+    opts.sequences
+        .clone()
+        .unwrap_or_else(|| opts.manifest.file.base.sequences.clone())
+}
+
 /// The list of scans this run covers (before sharding), in stable sorted order.
 pub fn scan_list(opts: &Options) -> Result<Vec<ScanRef>> {
-    let seqs = opts
-        .sequences
-        .clone()
-        .unwrap_or_else(|| opts.manifest.file.base.sequences.clone());
-    let mut scans = list_scans(&opts.base, opts.manifest.file.base.layout, Some(&seqs))?;
+    let seqs = sequences(opts);
+    let base = &opts.manifest.file.base;
+    require_sequences(&opts.base, base.layout, &seqs, base.subset_hint.as_deref())?;
+    let mut scans = list_scans(&opts.base, base.layout, Some(&seqs))?;
     if let Some(n) = opts.limit {
         scans.truncate(n);
     }
@@ -104,19 +116,99 @@ pub fn scan_list(opts: &Options) -> Result<Vec<ScanRef>> {
     Ok(scans)
 }
 
+/// How many scans of the list this process handles (all of them, or its shard's).
+pub fn scans_of_this_process(opts: &Options, scans: usize) -> usize {
+    match opts.shard {
+        Some(s) => (0..scans).filter(|i| i % s.count == s.index).count(),
+        None => scans,
+    }
+}
+
+/// The identity of the run `opts` describes.
+pub fn run_identity(opts: &Options) -> RunIdentity {
+    let m = &opts.manifest;
+    RunIdentity {
+        identity: DatasetIdentity {
+            tool: "lidar-ood".into(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            dataset: m.file.name.clone(),
+            manifest_sha256: m.sha256.clone(),
+            split: opts.split.clone(),
+            seed: opts.seed.unwrap_or(m.file.seed),
+            sampling: m.file.sampling.mode,
+            sequences: sequences(opts),
+            limit: opts.limit,
+        },
+        shards: opts.shard.map_or(1, |s| s.count),
+    }
+}
+
+/// What generate writes into an output folder; `--force` removes exactly these.
+const OUTPUTS: [&str; 5] = [STATE_DIR, "sequences", DATASET_JSON, INSERTIONS, SHA256SUMS];
+
+/// Make `out` this run's folder, or check that it already is. A folder another run made is
+/// refused, naming what differs, without touching it (`force` starts it over); a non-empty
+/// folder that no run made is always refused.
+fn claim_folder(out: &Path, identity: &RunIdentity, force: bool) -> Result<()> {
+    let recorded = RunIdentity::read(out)?;
+    match recorded {
+        Some(r) if r == *identity => return Ok(()),
+        Some(r) if !force => {
+            return Err(Error::invalid(
+                out,
+                format!(
+                    "this folder holds another run ({}); nothing was touched. Use another \
+                     --out, the same options, or --force to start the folder over",
+                    r.differences(identity).join("; ")
+                ),
+            ))
+        }
+        Some(_) => {
+            for name in OUTPUTS {
+                let p = out.join(name);
+                let gone = if p.is_dir() {
+                    std::fs::remove_dir_all(&p)
+                } else {
+                    std::fs::remove_file(&p)
+                };
+                match gone {
+                    Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                        return Err(Error::io(&p, e))
+                    }
+                    _ => {}
+                }
+            }
+        }
+        None => {
+            if let Ok(mut entries) = std::fs::read_dir(out) {
+                if let Some(e) = entries.next() {
+                    let name = e.map_err(|e| Error::io(out, e))?.file_name();
+                    return Err(Error::invalid(
+                        out,
+                        format!(
+                            "not empty and not made by lidar-ood generate (it holds {:?}, and \
+                             no {STATE_DIR}/run.json); nothing was touched. Choose an empty \
+                             or new --out",
+                            name
+                        ),
+                    ));
+                }
+            }
+        }
+    }
+    write_atomic_bytes(&RunIdentity::path(out), identity.to_json().as_bytes())
+}
+
 fn record_path(out: &Path, s: &ScanRef) -> PathBuf {
-    out.join(".lidar-ood")
+    out.join(STATE_DIR)
         .join("records")
         .join(&s.sequence)
         .join(format!("{}.json", s.id))
 }
 
 fn output_paths(out: &Path, s: &ScanRef) -> (PathBuf, PathBuf) {
-    let seq = out.join("sequences").join(&s.sequence);
-    (
-        seq.join("velodyne").join(format!("{}.bin", s.id)),
-        seq.join("labels").join(format!("{}.label", s.id)),
-    )
+    let (bin, label) = relative_output_paths(&s.sequence, &s.id);
+    (out.join(bin), out.join(label))
 }
 
 fn read_record(path: &Path) -> Result<ScanRecord> {
@@ -125,61 +217,96 @@ fn read_record(path: &Path) -> Result<ScanRecord> {
         .map_err(|e| Error::invalid(path, format!("corrupt scan record: {e}")))
 }
 
-/// Run the generator. Scans whose record already exists in `out` are not redone.
-pub fn run(opts: &Options) -> Result<Summary> {
-    let t0 = Instant::now();
-    let m = &opts.manifest;
-    let split = m.split(&opts.split)?;
-    let seed = opts.seed.unwrap_or(m.file.seed);
+/// What every scan of a run shares: the stages' context and the key of the random streams.
+struct RunContext<'a> {
+    ctx: Context<'a>,
+    seed: u64,
+    dataset: &'a str,
+    split: &'a str,
+}
+
+/// Load what a run of (`manifest`, `split`) needs from `modelnet`, then call `f` with it.
+fn with_run_context<T>(
+    m: &Manifest,
+    split: &str,
+    seed: u64,
+    modelnet: &Path,
+    before_work: impl FnOnce() -> Result<()>,
+    f: impl FnOnce(&RunContext) -> Result<T>,
+) -> Result<T> {
+    let rules = m.split(split)?;
     if m.file.sampling.mode != crate::manifest::SamplingMode::RangeImage {
         return Err(Error::usage(
             "sampling mode \"raycast\" is reserved and not implemented yet; use \"range-image\"",
         ));
     }
-    let scans = scan_list(opts)?;
-    let index = ModelIndex::scan(&opts.modelnet, &m.classes)?;
+    let index = ModelIndex::scan(modelnet, &m.classes)?;
     index.require_complete()?;
+    before_work()?;
     let models = MeshCache::new(index);
-    let surfaces = place::AllowedSurfaces::new(&split.surfaces, &m.labels);
-    let ctx = Context {
+    let surfaces = place::AllowedSurfaces::new(&rules.surfaces, &m.labels);
+    f(&RunContext {
+        ctx: Context {
+            split: rules,
+            rules: &m.file.placement,
+            surfaces: &surfaces,
+            classes: &m.classes,
+            models: &models,
+            projection: Projection::new(&m.file.sensor),
+            anomaly_label: m.file.anomaly_label,
+        },
+        seed,
+        dataset: &m.file.name,
         split,
-        rules: &m.file.placement,
-        surfaces: &surfaces,
-        classes: &m.classes,
-        models: &models,
-        projection: Projection::new(&m.file.sensor),
-        anomaly_label: m.file.anomaly_label,
-    };
+    })
+}
+
+/// Run the generator. Scans whose record already exists in `out` are not redone.
+pub fn run(opts: &Options) -> Result<Summary> {
+    let t0 = Instant::now();
+    let m = &opts.manifest;
+    let scans = scan_list(opts)?;
+    let identity = run_identity(opts);
     let mine: Vec<&ScanRef> = scans
         .iter()
         .enumerate()
         .filter(|(i, _)| opts.shard.is_none_or(|s| i % s.count == s.index))
         .map(|(_, s)| s)
         .collect();
-
-    let outcomes: Vec<(ScanRecord, bool)> = mine
-        .par_iter()
-        .map(|s| {
-            let rec_path = record_path(&opts.out, s);
-            let (bin, label) = output_paths(&opts.out, s);
-            let done = if rec_path.exists() && bin.exists() && label.exists() {
-                Some(read_record(&rec_path)?)
-            } else {
-                None
-            };
-            let result = match done {
-                Some(r) => (r, true),
-                None => (
-                    process_scan(&ctx, m, &opts.split, seed, s, &bin, &label, &rec_path)?,
-                    false,
-                ),
-            };
-            if let Some(f) = &opts.on_scan {
-                f();
-            }
-            Ok(result)
-        })
-        .collect::<Result<_>>()?;
+    // Every input is read and checked before the folder is claimed.
+    let claim = || claim_folder(&opts.out, &identity, opts.force);
+    let outcomes: Vec<(ScanRecord, bool)> = with_run_context(
+        m,
+        &opts.split,
+        identity.identity.seed,
+        &opts.modelnet,
+        claim,
+        |run| {
+            mine.par_iter()
+                .map(|s| {
+                    let rec_path = record_path(&opts.out, s);
+                    let (bin, label) = output_paths(&opts.out, s);
+                    let result = if rec_path.exists() && bin.exists() && label.exists() {
+                        (read_record(&rec_path)?, true)
+                    } else {
+                        let record = process_scan(run, s, Some((&bin, &label)))?;
+                        // The record is written last: its presence means the scan is finished.
+                        write_atomic_bytes(
+                            &rec_path,
+                            serde_json::to_string(&record)
+                                .expect("record serialises")
+                                .as_bytes(),
+                        )?;
+                        (record, false)
+                    };
+                    if let Some(f) = &opts.on_scan {
+                        f();
+                    }
+                    Ok(result)
+                })
+                .collect()
+        },
+    )?;
 
     // Finalize only when every scan of the run has its record (the last shard, or a re-run).
     // This run's records are in memory; only other shards' scans are read back from disk.
@@ -202,7 +329,8 @@ pub fn run(opts: &Options) -> Result<Summary> {
         }
     }
     if missing == 0 {
-        finalize(opts, seed, &records)?;
+        finalize(opts, &identity, &records)?;
+        remove_stale_temporaries(&opts.out, &scans)?;
     }
 
     let mut per_object: Vec<usize> = outcomes
@@ -213,7 +341,7 @@ pub fn run(opts: &Options) -> Result<Summary> {
     let mut failures_by_reason = BTreeMap::new();
     for (r, _) in &outcomes {
         for f in &r.failures {
-            *failures_by_reason.entry(f.reason.clone()).or_insert(0) += 1;
+            *failures_by_reason.entry(f.reason.to_string()).or_insert(0) += 1;
         }
     }
     Ok(Summary {
@@ -231,29 +359,58 @@ pub fn run(opts: &Options) -> Result<Summary> {
     })
 }
 
+/// Generate `scans` of the run described by (`manifest`, `split`, `seed`) again, in memory,
+/// and return each one's record with the sha256 of the bytes it would write (`verify`).
+pub fn regenerate(
+    manifest: &Manifest,
+    split: &str,
+    seed: u64,
+    modelnet: &Path,
+    scans: &[ScanRef],
+) -> Result<Vec<ScanRecord>> {
+    with_run_context(
+        manifest,
+        split,
+        seed,
+        modelnet,
+        || Ok(()),
+        |run| {
+            scans
+                .par_iter()
+                .map(|s| process_scan(run, s, None))
+                .collect()
+        },
+    )
+}
+
 thread_local! {
     /// Each thread reads into, and works in, the same memory scan after scan.
     static BUFFERS: RefCell<(Vec<Point>, Vec<Label>, Workspace)> = RefCell::default();
 }
 
-#[allow(clippy::too_many_arguments)]
+/// One scan through the protocol; its output is written to `files` (scan, labels), or only
+/// hashed when None.
 fn process_scan(
-    ctx: &Context,
-    m: &Manifest,
-    split: &str,
-    seed: u64,
+    run: &RunContext,
     s: &ScanRef,
-    bin: &Path,
-    label: &Path,
-    rec_path: &Path,
+    files: Option<(&Path, &Path)>,
 ) -> Result<ScanRecord> {
-    let record = BUFFERS.with_borrow_mut(|(points, labels, ws)| -> Result<_> {
+    BUFFERS.with_borrow_mut(|(points, labels, ws)| -> Result<_> {
         read_labeled_scan_into(&s.scan, &s.labels, points, labels)?;
-        let mut rng = rng::scan_stream(seed, &m.file.name, split, &s.sequence, &s.id);
-        let g = generate_scan(ctx, points, labels, ws, &mut rng)?;
+        let mut rng = rng::scan_stream(run.seed, run.dataset, run.split, &s.sequence, &s.id);
+        let g = generate_scan(&run.ctx, points, labels, ws, &mut rng)
+            .map_err(|e| e.in_scan(&s.scan))?;
         let out = OutputScan::new(points, labels, &g.removed, &g.object_points);
-        let scan_sha256 = write_atomic_hashed(bin, |w| out.write_points(w))?;
-        let label_sha256 = write_atomic_hashed(label, |w| out.write_labels(w))?;
+        let (scan_sha256, label_sha256) = match files {
+            Some((bin, label)) => (
+                write_atomic_hashed(bin, |w| out.write_points(w))?,
+                write_atomic_hashed(label, |w| out.write_labels(w))?,
+            ),
+            None => (
+                sha256_of(|w| out.write_points(w)),
+                sha256_of(|w| out.write_labels(w)),
+            ),
+        };
         Ok(ScanRecord {
             sequence: s.sequence.clone(),
             id: s.id.clone(),
@@ -264,52 +421,57 @@ fn process_scan(
             scan_sha256: hex(&scan_sha256),
             label_sha256: hex(&label_sha256),
         })
-    })?;
-    // The record is written last: its presence means the scan is finished.
-    write_atomic_bytes(
-        rec_path,
-        serde_json::to_string(&record)
-            .expect("record serialises")
-            .as_bytes(),
-    )?;
-    Ok(record)
+    })
 }
 
-#[derive(Serialize)]
-struct Statistics {
-    scans: usize,
-    scans_with_objects: usize,
-    objects: usize,
-    objects_per_scan: f64,
-    objects_per_class: BTreeMap<String, usize>,
-    failures: usize,
-    failures_by_reason: BTreeMap<String, usize>,
-    points_per_object_median: Option<usize>,
-}
-
-#[derive(Serialize)]
-struct DatasetJson<'a> {
-    tool: &'static str,
-    version: &'static str,
-    dataset: &'a str,
-    split: &'a str,
-    seed: u64,
-    anomaly_label: u16,
-    sequences: Vec<String>,
-    manifest_sha256: &'a str,
-    manifest: &'a str,
-    label_table: &'a str,
-    statistics: Statistics,
+/// sha256 of what `fill` writes.
+fn sha256_of(fill: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>) -> [u8; 32] {
+    let mut h = Sha256::new();
+    fill(&mut h).expect("hashing does not fail");
+    h.finalize().into()
 }
 
 /// Write `insertions.jsonl`, `dataset.json` and `SHA256SUMS` from the records of all scans.
-fn finalize(opts: &Options, seed: u64, records: &[ScanRecord]) -> Result<()> {
+fn finalize(opts: &Options, identity: &RunIdentity, records: &[ScanRecord]) -> Result<()> {
     let m = &opts.manifest;
     let mut jsonl = String::new();
     for r in records {
-        jsonl.push_str(&serde_json::to_string(&InsertionLine::from(r)).expect("serialises"));
+        jsonl.push_str(&serde_json::to_string(&r.insertion_line()).expect("serialises"));
         jsonl.push('\n');
     }
+    let ds = DatasetJson {
+        identity: identity.identity.clone(),
+        anomaly_label: m.file.anomaly_label,
+        manifest: m.text.clone(),
+        tables: RecordedTables {
+            label_table: m.label_text.clone(),
+            class_table: m.class_text.clone(),
+            reflectivity: m.refl_text.clone(),
+        },
+        statistics: statistics(m, records),
+    };
+    let ds_text = ds.to_json();
+    write_atomic_bytes(&opts.out.join(INSERTIONS), jsonl.as_bytes())?;
+    write_atomic_bytes(&DatasetJson::path(&opts.out), ds_text.as_bytes())?;
+    let mut sums: Vec<(String, String)> = vec![
+        (
+            DATASET_JSON.into(),
+            hex(&Sha256::digest(ds_text.as_bytes())),
+        ),
+        (INSERTIONS.into(), hex(&Sha256::digest(jsonl.as_bytes()))),
+    ];
+    for r in records {
+        let (bin, label) = relative_output_paths(&r.sequence, &r.id);
+        sums.push((label, r.label_sha256.clone()));
+        sums.push((bin, r.scan_sha256.clone()));
+    }
+    sums.sort();
+    let text: String = sums.iter().map(|(p, h)| format!("{h}  {p}\n")).collect();
+    write_atomic_bytes(&opts.out.join(SHA256SUMS), text.as_bytes())
+}
+
+/// The paper's Table 5 and the failures, over all scans of the run.
+fn statistics(m: &Manifest, records: &[ScanRecord]) -> Statistics {
     let mut per_class: BTreeMap<String, usize> = m
         .classes
         .classes
@@ -324,96 +486,55 @@ fn finalize(opts: &Options, seed: u64, records: &[ScanRecord]) -> Result<()> {
             pts.push(o.points);
         }
         for f in &r.failures {
-            *failures_by_reason.entry(f.reason.clone()).or_insert(0) += 1;
+            *failures_by_reason.entry(f.reason.to_string()).or_insert(0) += 1;
         }
     }
     pts.sort_unstable();
     let objects = pts.len();
-    let mut sequences: Vec<String> = records.iter().map(|r| r.sequence.clone()).collect();
-    sequences.dedup();
-    let ds = DatasetJson {
-        tool: "lidar-ood",
-        version: env!("CARGO_PKG_VERSION"),
-        dataset: &m.file.name,
-        split: &opts.split,
-        seed,
-        anomaly_label: m.file.anomaly_label,
-        sequences,
-        manifest_sha256: &m.sha256,
-        manifest: &m.text,
-        label_table: &m.label_text,
-        statistics: Statistics {
-            scans: records.len(),
-            scans_with_objects: records.iter().filter(|r| !r.objects.is_empty()).count(),
-            objects,
-            objects_per_scan: objects as f64 / records.len().max(1) as f64,
-            objects_per_class: per_class,
-            failures: failures_by_reason.values().sum(),
-            failures_by_reason,
-            points_per_object_median: (!pts.is_empty()).then(|| pts[pts.len() / 2]),
-        },
-    };
-    let ds_text = serde_json::to_string_pretty(&ds).expect("serialises") + "\n";
-    let ins_path = opts.out.join("insertions.jsonl");
-    let ds_path = opts.out.join("dataset.json");
-    write_atomic_bytes(&ins_path, jsonl.as_bytes())?;
-    write_atomic_bytes(&ds_path, ds_text.as_bytes())?;
-    let mut sums: Vec<(String, String)> = vec![
-        (
-            "dataset.json".into(),
-            hex(&Sha256::digest(ds_text.as_bytes())),
-        ),
-        (
-            "insertions.jsonl".into(),
-            hex(&Sha256::digest(jsonl.as_bytes())),
-        ),
-    ];
-    for r in records {
-        let seq = format!("sequences/{}", r.sequence);
-        sums.push((
-            format!("{seq}/labels/{}.label", r.id),
-            r.label_sha256.clone(),
-        ));
-        sums.push((
-            format!("{seq}/velodyne/{}.bin", r.id),
-            r.scan_sha256.clone(),
-        ));
+    Statistics {
+        scans: records.len(),
+        scans_with_objects: records.iter().filter(|r| !r.objects.is_empty()).count(),
+        objects,
+        objects_per_scan: objects as f64 / records.len().max(1) as f64,
+        objects_per_class: per_class,
+        failures: failures_by_reason.values().sum(),
+        failures_by_reason,
+        points_per_object_median: (!pts.is_empty()).then(|| pts[pts.len() / 2]),
     }
-    sums.sort();
-    let text: String = sums.iter().map(|(p, h)| format!("{h}  {p}\n")).collect();
-    write_atomic_bytes(&opts.out.join("SHA256SUMS"), text.as_bytes())
 }
 
-/// One line of `insertions.jsonl` (the record without the file hashes, which live in SHA256SUMS).
-#[derive(Serialize)]
-struct InsertionLine<'a> {
-    scan: String,
-    base_points: usize,
-    points: usize,
-    objects: &'a [record::ObjectRecord],
-    failures: &'a [record::FailureRecord],
-}
-
-impl<'a> From<&'a ScanRecord> for InsertionLine<'a> {
-    fn from(r: &'a ScanRecord) -> Self {
-        InsertionLine {
-            scan: format!("{}/{}", r.sequence, r.id),
-            base_points: r.base_points,
-            points: r.points,
-            objects: &r.objects,
-            failures: &r.failures,
+/// A process killed mid-write leaves its temporary file (`io::atomic` names them
+/// `.lidar-ood-*.tmp`); once every scan is done, none of them is needed.
+fn remove_stale_temporaries(out: &Path, scans: &[ScanRef]) -> Result<()> {
+    let mut dirs: Vec<PathBuf> = vec![out.to_path_buf(), out.join(STATE_DIR)];
+    let mut seqs: Vec<&str> = scans.iter().map(|s| s.sequence.as_str()).collect();
+    seqs.dedup();
+    for seq in seqs {
+        let d = out.join("sequences").join(seq);
+        dirs.extend([d.join("velodyne"), d.join("labels")]);
+        dirs.push(out.join(STATE_DIR).join("records").join(seq));
+    }
+    for d in dirs {
+        let Ok(entries) = std::fs::read_dir(&d) else {
+            continue;
+        };
+        for e in entries {
+            let e = e.map_err(|e| Error::io(&d, e))?;
+            let name = e.file_name();
+            let name = name.to_string_lossy();
+            if name.starts_with(crate::io::TEMP_PREFIX) && name.ends_with(crate::io::TEMP_SUFFIX) {
+                let p = e.path();
+                std::fs::remove_file(&p).map_err(|e| Error::io(&p, e))?;
+            }
         }
     }
+    Ok(())
 }
 
-/// Read back `insertions.jsonl` of a generated dataset.
-pub fn read_insertions(dir: &Path) -> Result<Vec<serde_json::Value>> {
-    let p = dir.join("insertions.jsonl");
-    let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
-    text.lines()
-        .enumerate()
-        .map(|(i, l)| {
-            serde_json::from_str(l).map_err(|e| Error::invalid(&p, format!("line {}: {e}", i + 1)))
-        })
-        .collect()
+/// Paths of a scan's output files relative to the dataset root, as SHA256SUMS lists them.
+pub fn relative_output_paths(sequence: &str, id: &str) -> (String, String) {
+    (
+        format!("sequences/{sequence}/velodyne/{id}.bin"),
+        format!("sequences/{sequence}/labels/{id}.label"),
+    )
 }

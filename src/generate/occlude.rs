@@ -2,6 +2,7 @@
 //! (PROTOCOL.md section 4). Only the cells an object touches are ever examined.
 
 use crate::io::Point;
+use crate::manifest::PlacementRules;
 
 use super::index::ScanIndex;
 use super::place::Rejection;
@@ -79,7 +80,10 @@ impl ObjectLayer {
 
     /// Try to add an object given its surface samples and placed triangles. On success it
     /// becomes object number `cells_of.len() - 1`; cells it wins from earlier objects are
-    /// taken from them (they must keep `min_visible` cells).
+    /// taken from them (they must keep `min_visible_points` cells). A cell whose re-projected
+    /// point would lie past the radius takes no part: it is decided before anything is
+    /// counted, so the visible count is exactly the number of points the object emits, and
+    /// the scan points of such a cell stay.
     pub fn try_add(
         &mut self,
         samples: &[SurfaceSample],
@@ -87,8 +91,9 @@ impl ObjectLayer {
         triangles: &[[u32; 3]],
         points: &[Point],
         index: &ScanIndex,
-        min_visible: usize,
+        rules: &PlacementRules,
     ) -> Result<usize, Rejection> {
+        let min_visible = rules.min_visible_points;
         self.attempt += 1;
         let stamp = self.attempt;
         self.touched.clear();
@@ -125,7 +130,14 @@ impl ObjectLayer {
             }
         });
         for &c in &self.touched {
-            self.scan_known[c as usize] = true;
+            let c = c as usize;
+            self.scan_known[c] = true;
+            if !self
+                .proj
+                .emits_within(c, self.best_range[c], rules.radius_m)
+            {
+                self.best_range[c] = f64::INFINITY; // never nearer than anything: no part
+            }
         }
         self.dirty.extend_from_slice(&self.touched);
         // Cells this object would win: strictly nearer than the scan (ties go to the scan,

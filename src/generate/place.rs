@@ -99,19 +99,7 @@ impl GroundPlane {
     }
 }
 
-/// Why a placement attempt failed (the reason of the last attempt is recorded).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Rejection {
-    NoAllowedSurface,
-    OutsideRadius,
-    TooFewSupportPoints,
-    TooSteep,
-    Collision,
-    OverlapsObject,
-    TooFewVisiblePoints,
-    OccludesObject,
-}
+pub use super::record::Rejection;
 
 /// Every point near the sensor binned into a square grid, plus which points are allowed surface.
 /// Built by `ScanIndex` into memory reused from scan to scan.

@@ -2,7 +2,7 @@
 
 use crate::io::Point;
 use crate::manifest::Sensor;
-use crate::math::{asin, atan2, sin_cos};
+use crate::math::{asin, atan2, hypot, sin_cos};
 
 /// Geometry of the H x W range image.
 #[derive(Debug, Clone, Copy)]
@@ -65,6 +65,19 @@ impl Projection {
         let (se, ce) = sin_cos(el);
         let (sa, ca) = sin_cos(az);
         [range * ce * ca, range * ce * sa, range * se]
+    }
+
+    /// The point `cell` emits at `range`, as written (float32).
+    pub fn emitted_point(&self, cell: usize, range: f64) -> [f32; 3] {
+        let p = self.reproject(cell, range);
+        [p[0] as f32, p[1] as f32, p[2] as f32]
+    }
+
+    /// Whether the point `cell` emits at `range` lies within `radius` horizontally, judged on
+    /// the float32 coordinates that are written.
+    pub fn emits_within(&self, cell: usize, range: f64, radius: f64) -> bool {
+        let p = self.emitted_point(cell, range);
+        hypot(p[0] as f64, p[1] as f64) <= radius
     }
 
     /// Angular cell size (azimuth, elevation) in radians.

@@ -120,15 +120,11 @@ fn insert(
                 ground,
                 attempts,
             }),
-            Err(reason) => failures.push(FailureRecord {
+            Err((reason, attempts)) => failures.push(FailureRecord {
                 class: draw.class.clone(),
                 model: mesh.rel_path.clone(),
-                reason: serde_json::to_value(reason)
-                    .unwrap()
-                    .as_str()
-                    .unwrap_or("unknown")
-                    .to_string(),
-                attempts: ctx.rules.attempts,
+                reason,
+                attempts,
             }),
         }
     }
@@ -143,12 +139,10 @@ fn insert(
     for (k, pl) in placements.iter().enumerate() {
         let proj = layer.projection();
         let (mut xyz, mut beams, mut normals) = (Vec::new(), Vec::new(), Vec::new());
+        // Every final cell emits its point: the layer let no cell past the radius take part.
         for (cell, range, normal) in layer.final_cells(k) {
             let p = proj.reproject(cell, range);
-            if hypot(p[0], p[1]) > ctx.rules.radius_m {
-                continue; // keep the whole object inside the radius, to the last point
-            }
-            xyz.push([p[0] as f32, p[1] as f32, p[2] as f32]);
+            xyz.push(proj.emitted_point(cell, range));
             beams.push(([p[0] / range, p[1] / range, p[2] / range], range));
             normals.push(normal);
         }
@@ -234,7 +228,7 @@ fn place_object(
     placed_so_far: &[Placement],
     scratch: &mut Scratch,
     rng: &mut ChaCha8Rng,
-) -> Result<(Pose, Footprint, GroundPlane, usize), Rejection> {
+) -> Result<(Pose, Footprint, GroundPlane, usize), (Rejection, usize)> {
     let (rules, grid) = (ctx.rules, &index.grid);
     let scale = draw.size_m / mesh.max_extent;
     let (lo, hi) = mesh.mesh.bounds();
@@ -247,7 +241,7 @@ fn place_object(
     let mut last = Rejection::NoAllowedSurface;
     for attempt in 1..=rules.attempts {
         let Some((x, y)) = grid.propose(rng) else {
-            return Err(Rejection::NoAllowedSurface);
+            return Err((Rejection::NoAllowedSurface, attempt));
         };
         let footprint = Footprint {
             cx: x,
@@ -308,7 +302,7 @@ fn place_object(
                 &mesh.mesh.triangles,
                 points,
                 index,
-                rules.min_visible_points,
+                rules,
             )?;
             Ok((pose, ground))
         })();
@@ -317,5 +311,5 @@ fn place_object(
             Err(r) => last = r,
         }
     }
-    Err(last)
+    Err((last, rules.attempts))
 }

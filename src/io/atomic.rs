@@ -9,6 +9,10 @@ use sha2::{Digest, Sha256};
 
 use crate::error::{Error, Result};
 
+/// Temporary files are named `.lidar-ood-*.tmp`, so a run can find those a killed process left.
+pub const TEMP_PREFIX: &str = ".lidar-ood-";
+pub const TEMP_SUFFIX: &str = ".tmp";
+
 /// Write a file atomically. `fill` streams the content; if it fails, nothing appears at `path`.
 pub fn write_atomic<F>(path: &Path, fill: F) -> Result<()>
 where
@@ -55,7 +59,7 @@ where
     };
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let mut builder = tempfile::Builder::new();
-    builder.prefix(".lidar-ood-").suffix(".tmp");
+    builder.prefix(TEMP_PREFIX).suffix(TEMP_SUFFIX);
     // tempfile creates 0600 files; a dataset is meant to be shared (the umask still applies).
     #[cfg(unix)]
     builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644));

@@ -56,33 +56,23 @@ impl Dataset {
     /// SemanticKITTI-layout folder with an explicit anomaly label.
     /// `labels` is used unless the dataset records its own label table.
     pub fn open(root: &Path, anomaly_label: Option<u16>, mut labels: LabelTable) -> Result<Self> {
-        let meta = root.join("dataset.json");
-        let (label, sequences) = if meta.exists() {
-            let text = std::fs::read_to_string(&meta).map_err(|e| Error::io(&meta, e))?;
-            let v: serde_json::Value =
-                serde_json::from_str(&text).map_err(|e| Error::invalid(&meta, e.to_string()))?;
-            if let Some(t) = v["label_table"].as_str() {
-                labels = toml::from_str(t)
-                    .map_err(|e| Error::invalid(&meta, format!("label_table: {e}")))?;
-            }
-            let l = v["anomaly_label"]
-                .as_u64()
-                .ok_or_else(|| Error::invalid(&meta, "no anomaly_label"))?
-                as u16;
-            let seqs: Option<Vec<String>> = v["sequences"].as_array().map(|a| {
-                a.iter()
-                    .filter_map(|s| s.as_str().map(str::to_string))
-                    .collect()
-            });
-            (anomaly_label.unwrap_or(l), seqs)
-        } else {
-            let l = anomaly_label.ok_or_else(|| {
-                Error::invalid(
-                    root,
-                    "no dataset.json here: pass --anomaly-label (2 for STU and SemanticKITTI-OoD)",
+        let (label, sequences) = match crate::dataset::DatasetJson::read_if_present(root)? {
+            Some(ds) => {
+                labels = ds.labels(root)?;
+                (
+                    anomaly_label.unwrap_or(ds.anomaly_label),
+                    Some(ds.identity.sequences),
                 )
-            })?;
-            (l, None)
+            }
+            None => {
+                let l = anomaly_label.ok_or_else(|| {
+                    Error::invalid(
+                        root,
+                        "no dataset.json here: pass --anomaly-label (2 for STU and SemanticKITTI-OoD)",
+                    )
+                })?;
+                (l, None)
+            }
         };
         let scans = list_scans(root, BaseLayout::Semantickitti, sequences.as_deref())?;
         if scans.is_empty() {

@@ -5,8 +5,10 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use lidar_ood::dataset::{read_insertions, InsertionLine};
 use lidar_ood::generate::place::Footprint;
 use lidar_ood::generate::project::Projection;
+use lidar_ood::generate::record::ObjectRecord;
 use lidar_ood::io::{read_labeled_scan, Label};
 use lidar_ood::manifest::Manifest;
 
@@ -87,6 +89,11 @@ pub fn generate_cmd<'a>(
 /// A manifest limited to the 7 classes the real ModelNet sample covers, every scan anomalous,
 /// written beside its tables in `dir`.
 pub fn real_class_manifest(dir: &Path, fraction: f64) -> PathBuf {
+    real_class_manifest_for(dir, "semantickitti-ood", fraction)
+}
+
+/// [`real_class_manifest`] for any built-in manifest.
+pub fn real_class_manifest_for(dir: &Path, builtin: &str, fraction: f64) -> PathBuf {
     let keep = [
         "bathtub",
         "bed",
@@ -122,11 +129,11 @@ pub fn real_class_manifest(dir: &Path, fraction: f64) -> PathBuf {
         format!("{head}[rho]\n{}\n", rho.join("\n")),
     )
     .unwrap();
-    let m = lidar_ood::manifest::builtin("semantickitti-ood.toml")
+    let m = lidar_ood::manifest::builtin(&format!("{builtin}.toml"))
         .unwrap()
         .replace(
-            "anomaly_label = 2",
-            "anomaly_label = 2\nclass_table = \"classes7.toml\"\nreflectivity = \"refl7.toml\"",
+            "\n[base]",
+            "\nclass_table = \"classes7.toml\"\nreflectivity = \"refl7.toml\"\n\n[base]",
         )
         .replace(
             "anomalous_fraction = 0.4",
@@ -136,7 +143,7 @@ pub fn real_class_manifest(dir: &Path, fraction: f64) -> PathBuf {
             "anomalous_fraction = 0.6",
             &format!("anomalous_fraction = {fraction}"),
         );
-    let p = dir.join("real.toml");
+    let p = dir.join(format!("real-{builtin}.toml"));
     std::fs::write(&p, m).unwrap();
     p
 }
@@ -167,17 +174,16 @@ pub fn check_scan(
     split: &str,
     base: (&Path, &Path),
     out: (&Path, &Path),
-    line: &serde_json::Value,
+    line: &InsertionLine,
 ) -> usize {
     let (bp, bl) = read_labeled_scan(base.0, base.1).unwrap();
     let (op, ol) = read_labeled_scan(out.0, out.1).unwrap();
     let anomaly = m.file.anomaly_label;
     let proj = Projection::new(&m.file.sensor);
-    let objects = line["objects"].as_array().unwrap();
-    let n_obj: usize = objects
-        .iter()
-        .map(|o| o["points"].as_u64().unwrap() as usize)
-        .sum();
+    let objects = &line.objects;
+    let n_obj: usize = objects.iter().map(|o| o.points).sum();
+    assert_eq!(op.len(), line.points, "recorded point count");
+    assert_eq!(bp.len(), line.base_points, "recorded base point count");
     let n_keep = op.len() - n_obj;
     // Object points come last and carry the anomaly label; nothing before them does.
     assert!(ol[..n_keep].iter().all(|l| l.semantic() != anomaly));
@@ -207,18 +213,15 @@ pub fn check_scan(
         });
     let mut seen_inst = BTreeSet::new();
     for o in objects {
-        let n = o["points"].as_u64().unwrap() as usize;
+        let n = o.points;
         assert!(
-            n >= m.file.placement.min_visible_points
-                || n + 2 >= m.file.placement.min_visible_points
+            n >= m.file.placement.min_visible_points,
+            "object of {n} points: fewer than min_visible_points"
         );
-        let inst = o["instance"].as_u64().unwrap() as u16;
+        let inst = o.instance;
         assert!(inst > max_inst && seen_inst.insert(inst));
-        let class = m
-            .classes
-            .get(o["class"].as_str().unwrap())
-            .expect("a table class");
-        let size = o["size_m"].as_f64().unwrap();
+        let class = m.classes.get(&o.class).expect("a table class");
+        let size = o.size_m;
         assert!(
             size >= class.size_m[0] && size <= class.size_m[1],
             "{} size {size}",
@@ -256,23 +259,38 @@ pub fn check_scan(
             last_cell = Some(cell);
         }
         // Stands on allowed surface, clear of everything else.
-        let fp = Footprint {
-            cx: o["pose"]["x"].as_f64().unwrap(),
-            cy: o["pose"]["y"].as_f64().unwrap(),
-            yaw: o["pose"]["yaw"].as_f64().unwrap(),
-            hx: o["half_extent_m"][0].as_f64().unwrap(),
-            hy: o["half_extent_m"][1].as_f64().unwrap(),
-            height: o["height_m"].as_f64().unwrap(),
-        };
-        let g: Vec<f64> = o["ground"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_f64().unwrap())
-            .collect();
+        let fp = footprint(o);
+        let g = o.ground;
         let surfaces = &m.split(split).unwrap().surfaces;
         let allowed_learning: Vec<usize> = surfaces.iter().map(|&s| m.labels.learning(s)).collect();
-        let mut under = 0;
+        // Support: the plane it stands on fits at least min_support_points allowed-surface
+        // points within the footprint's circumradius + support margin, it is no steeper than
+        // the limit, and the object's lowest point (z of the pose) lies on it.
+        let rules = &m.file.placement;
+        let support_r = fp.hx.hypot(fp.hy) + rules.support_margin_m;
+        let mut support = 0;
+        for (p, l) in bp.iter().zip(&bl) {
+            let (dx, dy) = (p[0] as f64 - fp.cx, p[1] as f64 - fp.cy);
+            let allowed = surfaces.contains(&l.semantic())
+                || allowed_learning.contains(&m.labels.learning(l.semantic()));
+            if allowed && dx.hypot(dy) <= support_r {
+                support += 1;
+            }
+        }
+        assert!(
+            support >= rules.min_support_points,
+            "{} stands on {support} allowed-surface points, fewer than {}",
+            o.class,
+            rules.min_support_points
+        );
+        assert!(
+            g[0].hypot(g[1]).atan().to_degrees() <= rules.max_slope_deg + 1e-9,
+            "ground plane steeper than the limit"
+        );
+        assert!(
+            (o.pose.z - (g[0] * fp.cx + g[1] * fp.cy + g[2])).abs() < 1e-9,
+            "the object does not stand on its ground plane"
+        );
         for (p, l) in bp.iter().zip(&bl) {
             let (lx, ly) = fp.local(p[0] as f64, p[1] as f64);
             if lx.abs() > fp.hx || ly.abs() > fp.hy {
@@ -287,23 +305,16 @@ pub fn check_scan(
                     "scan point of class {} inside the object's box",
                     l.semantic()
                 );
-                under += (h < 0.1) as usize;
             }
         }
-        let _ = under;
         start += n;
     }
     for (a, oa) in objects.iter().enumerate() {
         for ob in &objects[a + 1..] {
-            let f = |o: &serde_json::Value| Footprint {
-                cx: o["pose"]["x"].as_f64().unwrap(),
-                cy: o["pose"]["y"].as_f64().unwrap(),
-                yaw: o["pose"]["yaw"].as_f64().unwrap(),
-                hx: o["half_extent_m"][0].as_f64().unwrap(),
-                hy: o["half_extent_m"][1].as_f64().unwrap(),
-                height: 0.0,
-            };
-            assert!(!f(oa).overlaps(&f(ob), 0.0), "object footprints overlap");
+            assert!(
+                !footprint(oa).overlaps(&footprint(ob), 0.0),
+                "object footprints overlap"
+            );
         }
     }
     // Occlusion: a base point is removed exactly when an object won its cell, and then it
@@ -324,12 +335,23 @@ pub fn check_scan(
     objects.len()
 }
 
+/// The footprint an object record describes.
+pub fn footprint(o: &ObjectRecord) -> Footprint {
+    Footprint {
+        cx: o.pose.x,
+        cy: o.pose.y,
+        yaw: o.pose.yaw,
+        hx: o.half_extent_m[0],
+        hy: o.half_extent_m[1],
+        height: o.height_m,
+    }
+}
+
 pub fn check_dataset(m: &Manifest, split: &str, base_root: &Path, out: &Path) -> usize {
-    let lines = lidar_ood::generate::read_insertions(out).unwrap();
+    let lines = read_insertions(out).unwrap();
     let mut total = 0;
     for line in &lines {
-        let key = line["scan"].as_str().unwrap();
-        let (seq, id) = key.split_once('/').unwrap();
+        let (seq, id) = line.sequence_and_id();
         let b = base_root.join("sequences").join(seq);
         let b = if b.is_dir() { b } else { base_root.join(seq) }; // scene folders
         let o = out.join("sequences").join(seq);
@@ -348,4 +370,40 @@ pub fn check_dataset(m: &Manifest, split: &str, base_root: &Path, out: &Path) ->
         );
     }
     total
+}
+
+/// A synthetic SemanticKITTI-like base set of `scans` scans and a procedural ModelNet tree with
+/// two models per class, under `root`.
+pub fn synthetic_inputs(root: &Path, scans: usize) -> (PathBuf, PathBuf) {
+    let profile = lidar_ood::synth::SensorProfile::builtin("semantickitti").unwrap();
+    let base = root.join("base");
+    lidar_ood::synth::write_base_dataset(&base, &profile, scans, 11).unwrap();
+    let classes: Vec<String> = lidar_ood::manifest::ClassTable::builtin()
+        .classes
+        .iter()
+        .map(|c| c.name.clone())
+        .collect();
+    let modelnet = root.join("modelnet");
+    lidar_ood::synth::meshes::write_modelnet_tree(&modelnet, &classes, 2).unwrap();
+    (base, modelnet)
+}
+
+/// Every file below `dir` (relative path -> bytes), to prove a folder was not touched.
+pub fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.insert(
+                    p.strip_prefix(dir).unwrap().to_path_buf(),
+                    std::fs::read(&p).unwrap(),
+                );
+            }
+        }
+    }
+    out
 }

@@ -1,0 +1,299 @@
+//! The on-disk contract of a generated dataset: `dataset.json`, `insertions.jsonl` and the
+//! run identity `.lidar-ood/run.json`. Every reader and writer of those files (generate, score,
+//! visualize, verify, the tests) goes through these types, and a record that does not fit them
+//! is an error naming the file and the line, never a default.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::generate::record::{FailureRecord, ObjectRecord};
+use crate::manifest::{LabelTable, Manifest, ManifestFile, SamplingMode};
+
+pub const DATASET_JSON: &str = "dataset.json";
+pub const INSERTIONS: &str = "insertions.jsonl";
+pub const SHA256SUMS: &str = "SHA256SUMS";
+/// Where a run keeps its own state (identity, per-scan records) inside the output folder.
+pub const STATE_DIR: &str = ".lidar-ood";
+
+/// What a dataset is: everything its bytes depend on besides the input files. Recorded in
+/// `dataset.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DatasetIdentity {
+    pub tool: String,
+    pub version: String,
+    pub dataset: String,
+    /// sha256 over the manifest text and every table it uses.
+    pub manifest_sha256: String,
+    pub split: String,
+    pub seed: u64,
+    pub sampling: SamplingMode,
+    /// The sequences the run covers (the manifest's list, or `--sequences`).
+    pub sequences: Vec<String>,
+    /// `--limit`: only the first N scans of the list.
+    pub limit: Option<usize>,
+}
+
+/// What makes two runs the same run: a folder is only ever resumed by a run with the same
+/// identity, so its scans can never come from two different configurations. The shard count
+/// is part of it (every shard of a run shares the folder) but not of the dataset's bytes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunIdentity {
+    pub identity: DatasetIdentity,
+    /// The N of `--shard K/N` (1 without sharding).
+    pub shards: usize,
+}
+
+impl RunIdentity {
+    pub fn path(out: &Path) -> PathBuf {
+        out.join(STATE_DIR).join("run.json")
+    }
+
+    /// The identity recorded in `out`, if the folder has one.
+    pub fn read(out: &Path) -> Result<Option<RunIdentity>> {
+        let p = Self::path(out);
+        if !p.exists() {
+            return Ok(None);
+        }
+        let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
+        serde_json::from_str(&text)
+            .map(Some)
+            .map_err(|e| Error::invalid(&p, format!("corrupt run identity: {e}")))
+    }
+
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("serialises") + "\n"
+    }
+
+    /// Each field that differs, as "field: folder value in the folder, this run value".
+    pub fn differences(&self, this_run: &RunIdentity) -> Vec<String> {
+        let fields = |r: &RunIdentity| {
+            let mut v = serde_json::to_value(&r.identity).expect("serialises");
+            let m = v.as_object_mut().expect("struct");
+            m.insert("shards".into(), r.shards.into());
+            m.clone()
+        };
+        let (a, b) = (fields(self), fields(this_run));
+        a.iter()
+            .filter(|(k, v)| b.get(*k) != Some(v))
+            .map(|(k, v)| format!("{k}: {v} in the folder, {} in this run", b[k]))
+            .collect()
+    }
+}
+
+/// The tables a manifest used, verbatim, so the dataset can be scored, viewed and re-generated
+/// without the files it was made from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordedTables {
+    pub label_table: String,
+    pub class_table: String,
+    pub reflectivity: String,
+}
+
+/// The paper's Table 5 for this dataset, and the failures.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Statistics {
+    pub scans: usize,
+    pub scans_with_objects: usize,
+    pub objects: usize,
+    pub objects_per_scan: f64,
+    pub objects_per_class: BTreeMap<String, usize>,
+    pub failures: usize,
+    pub failures_by_reason: BTreeMap<String, usize>,
+    pub points_per_object_median: Option<usize>,
+}
+
+/// `dataset.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DatasetJson {
+    pub identity: DatasetIdentity,
+    pub anomaly_label: u16,
+    /// The manifest text as read.
+    pub manifest: String,
+    pub tables: RecordedTables,
+    pub statistics: Statistics,
+}
+
+impl DatasetJson {
+    pub fn path(dir: &Path) -> PathBuf {
+        dir.join(DATASET_JSON)
+    }
+
+    /// `dataset.json` of `dir`, or None when the folder has none (not a generated dataset).
+    pub fn read_if_present(dir: &Path) -> Result<Option<DatasetJson>> {
+        let p = Self::path(dir);
+        if !p.exists() {
+            return Ok(None);
+        }
+        let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
+        serde_json::from_str(&text)
+            .map(Some)
+            .map_err(|e| Error::invalid(&p, format!("not a lidar-ood dataset.json: {e}")))
+    }
+
+    pub fn read(dir: &Path) -> Result<DatasetJson> {
+        Self::read_if_present(dir)?
+            .ok_or_else(|| Error::invalid(Self::path(dir), "missing: not a generated dataset"))
+    }
+
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("serialises") + "\n"
+    }
+
+    pub fn labels(&self, dir: &Path) -> Result<LabelTable> {
+        toml::from_str(&self.tables.label_table)
+            .map_err(|e| Error::invalid(Self::path(dir), format!("label table: {e}")))
+    }
+
+    pub fn manifest_file(&self, dir: &Path) -> Result<ManifestFile> {
+        toml::from_str(&self.manifest)
+            .map_err(|e| Error::invalid(Self::path(dir), format!("manifest: {e}")))
+    }
+
+    /// The manifest the dataset was generated with, rebuilt from the recorded texts; its hash
+    /// must be the recorded one.
+    pub fn manifest(&self, dir: &Path) -> Result<Manifest> {
+        let m = Manifest::from_texts(
+            &self.manifest,
+            &self.tables.label_table,
+            &self.tables.class_table,
+            &self.tables.reflectivity,
+            &Self::path(dir),
+        )?;
+        if m.sha256 != self.identity.manifest_sha256 {
+            return Err(Error::invalid(
+                Self::path(dir),
+                format!(
+                    "the recorded manifest and tables hash to {}, but the run identity says {}",
+                    m.sha256, self.identity.manifest_sha256
+                ),
+            ));
+        }
+        Ok(m)
+    }
+}
+
+/// One line of `insertions.jsonl`: what was done to one scan.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InsertionLine {
+    /// `<sequence>/<id>`.
+    pub scan: String,
+    pub base_points: usize,
+    pub points: usize,
+    pub objects: Vec<ObjectRecord>,
+    pub failures: Vec<FailureRecord>,
+}
+
+impl InsertionLine {
+    /// (sequence, id) of the scan.
+    pub fn sequence_and_id(&self) -> (&str, &str) {
+        self.scan.split_once('/').unwrap_or(("", &self.scan))
+    }
+}
+
+/// Every line of `insertions.jsonl` in `dir`; a line that is not a record is an error naming
+/// the file and the line.
+pub fn read_insertions(dir: &Path) -> Result<Vec<InsertionLine>> {
+    let p = dir.join(INSERTIONS);
+    let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
+    text.lines()
+        .enumerate()
+        .map(|(i, l)| {
+            let line: InsertionLine = serde_json::from_str(l)
+                .map_err(|e| Error::invalid(&p, format!("line {}: {e}", i + 1)))?;
+            if !line.scan.contains('/') {
+                return Err(Error::invalid(
+                    &p,
+                    format!(
+                        "line {}: scan {:?} is not <sequence>/<id>",
+                        i + 1,
+                        line.scan
+                    ),
+                ));
+            }
+            Ok(line)
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn identity() -> DatasetIdentity {
+        DatasetIdentity {
+            tool: "lidar-ood".into(),
+            version: "0.1.0".into(),
+            dataset: "SemanticKITTI-OoD".into(),
+            manifest_sha256: "ab".into(),
+            split: "single".into(),
+            seed: 1,
+            sampling: SamplingMode::RangeImage,
+            sequences: vec!["08".into()],
+            limit: None,
+        }
+    }
+
+    #[test]
+    fn differences_name_each_field() {
+        let a = RunIdentity {
+            identity: identity(),
+            shards: 1,
+        };
+        assert!(a.differences(&a).is_empty());
+        let b = RunIdentity {
+            identity: DatasetIdentity {
+                split: "multi".into(),
+                seed: 2,
+                ..identity()
+            },
+            shards: 3,
+        };
+        let d = a.differences(&b);
+        assert_eq!(d.len(), 3, "{d:?}");
+        assert!(d
+            .iter()
+            .any(|l| l.starts_with("shards: 1 in the folder, 3 in this run")));
+        assert!(d
+            .iter()
+            .any(|l| l.starts_with("seed: 1 in the folder, 2 in this run")));
+        assert!(d.iter().any(|l| l.starts_with("split:")));
+    }
+
+    #[test]
+    fn corrupt_or_unknown_lines_are_errors_naming_the_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let good = r#"{"scan":"08/000000","base_points":3,"points":3,"objects":[],"failures":[]}"#;
+        for (bad, what) in [
+            ("{\"scan\":\"08/000001\"", "truncated"),
+            (
+                r#"{"scan":"08/000001","base_points":3,"points":3,"objects":[],"failures":[],"x":1}"#,
+                "unknown field",
+            ),
+            (
+                r#"{"scan":"08/000001","base_points":3,"points":3,"objects":[],"failures":[{"class":"bed","model":"m","reason":"bogus","attempts":1}]}"#,
+                "unknown reason",
+            ),
+        ] {
+            std::fs::write(dir.path().join(INSERTIONS), format!("{good}\n{bad}\n")).unwrap();
+            let e = read_insertions(dir.path()).unwrap_err().to_string();
+            assert!(
+                e.contains("insertions.jsonl") && e.contains("line 2"),
+                "{what}: {e}"
+            );
+        }
+        std::fs::write(dir.path().join(INSERTIONS), format!("{good}\n")).unwrap();
+        assert_eq!(
+            read_insertions(dir.path()).unwrap()[0].sequence_and_id(),
+            ("08", "000000")
+        );
+    }
+}

@@ -1,0 +1,154 @@
+//! nuScenes as it is on disk: a real LIDAR_TOP sweep converted here the way PRBonn's
+//! nuscenes2kitti converts it (first 4 of its 5 floats, scene folder `scene['name'][6:]`,
+//! `{:06d}.bin` / `.label`), generated through the nuScenes manifest, and written with the folder
+//! names the paper's loader (SiMoM0/LIDO `dataloader/nuscenes.py`) opens.
+
+mod common;
+
+use std::path::Path;
+
+use common::*;
+use lidar_ood::dataset::{read_insertions, DatasetJson};
+use lidar_ood::io::{read_scan, Label};
+use lidar_ood::manifest::Manifest;
+
+const SWEEP: &str =
+    "nuscenes/samples/LIDAR_TOP/n015-2018-07-24-11-22-45+0800__LIDAR_TOP__1532402927647951.pcd.bin";
+
+/// The validation scenes of LIDO's `config/labels/nuscenes.yaml` (`split: valid`), as integers.
+const LIDO_VALID: [u32; 150] = [
+    3, 12, 13, 14, 15, 16, 17, 18, 35, 36, 38, 39, 92, 93, 94, 95, 96, 97, 98, 99, 100, 101, 102,
+    103, 104, 105, 106, 107, 108, 109, 110, 221, 268, 269, 270, 271, 272, 273, 274, 275, 276, 277,
+    278, 329, 330, 331, 332, 344, 345, 346, 519, 520, 521, 522, 523, 524, 552, 553, 554, 555, 556,
+    557, 558, 559, 560, 561, 562, 563, 564, 565, 625, 626, 627, 629, 630, 632, 633, 634, 635, 636,
+    637, 638, 770, 771, 775, 777, 778, 780, 781, 782, 783, 784, 794, 795, 796, 797, 798, 799, 800,
+    802, 904, 905, 906, 907, 908, 909, 910, 911, 912, 913, 914, 915, 916, 917, 919, 920, 921, 922,
+    923, 924, 925, 926, 927, 928, 929, 930, 931, 962, 963, 966, 967, 968, 969, 971, 972, 1059,
+    1060, 1061, 1062, 1063, 1064, 1065, 1066, 1067, 1068, 1069, 1070, 1071, 1072, 1073,
+];
+
+#[test]
+fn manifest_lists_lidos_validation_scenes_as_nuscenes2kitti_names_them() {
+    let m = Manifest::load("nuscenes-ood").unwrap();
+    let want: Vec<String> = LIDO_VALID.iter().map(|n| format!("{n:04}")).collect();
+    assert_eq!(m.file.base.sequences, want);
+}
+
+/// The sweep as nuscenes2kitti writes it into `<base>/0003/`: x, y, z, intensity (raw 0-255,
+/// or min-max normalised to 0-1 with `--normalize_remission`), and labels made here: driveable
+/// surface (24) below 1.5 m under the sensor, manmade (28) elsewhere, no instances. The
+/// converter's side files sit beside velodyne/ and labels/.
+fn convert_sweep(real: &Path, base: &Path, normalize_remission: bool) {
+    let bytes = std::fs::read(real.join(SWEEP)).unwrap();
+    assert_eq!(bytes.len() % 20, 0);
+    let f: Vec<f32> = bytes
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+        .collect();
+    let mut pts: Vec<[f32; 4]> = f
+        .chunks_exact(5)
+        .map(|p| [p[0], p[1], p[2], p[3]])
+        .collect();
+    if normalize_remission {
+        let (lo, hi) = pts
+            .iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), p| {
+                (a.min(p[3]), b.max(p[3]))
+            });
+        for p in &mut pts {
+            p[3] = (p[3] - lo) / (hi - lo);
+        }
+    }
+    let scene = base.join("0003");
+    std::fs::create_dir_all(scene.join("velodyne")).unwrap();
+    std::fs::create_dir_all(scene.join("labels")).unwrap();
+    let out: Vec<u8> = pts.iter().flatten().flat_map(|v| v.to_le_bytes()).collect();
+    std::fs::write(scene.join("velodyne/000000.bin"), out).unwrap();
+    let labels: Vec<u8> = pts
+        .iter()
+        .map(|p| Label::new(if p[2] < -1.5 { 24 } else { 28 }, 0).0)
+        .flat_map(|l| l.to_le_bytes())
+        .collect();
+    std::fs::write(scene.join("labels/000000.label"), labels).unwrap();
+    for side in [
+        "poses.txt",
+        "calib.txt",
+        "files_mapping.txt",
+        "lidar_tokens.txt",
+    ] {
+        std::fs::write(scene.join(side), "").unwrap();
+    }
+}
+
+#[test]
+fn a_real_sweep_laid_out_as_nuscenes2kitti_writes_it() {
+    let Some(real) = real_data() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let manifest = real_class_manifest_for(dir.path(), "nuscenes-ood", 1.0);
+    let m = Manifest::load(s(&manifest)).unwrap();
+    let modelnet = real.join("modelnet");
+    let mut placed = 0;
+    for normalize in [false, true] {
+        let base = dir.path().join(format!("base-{normalize}"));
+        convert_sweep(&real, &base, normalize);
+        // The whole validation list is not there: say how many are missing and how to subset.
+        let out = dir.path().join(format!("refused-{normalize}"));
+        let e = run_err(&generate_cmd(
+            s(&manifest),
+            "single",
+            &base,
+            &modelnet,
+            &out,
+        ));
+        assert!(e.contains("149 of the 150 listed sequences"), "{e}");
+        assert!(e.contains("--sequences 0103,0916"), "{e}");
+        let scan = read_scan(&base.join("0003/velodyne/000000.bin")).unwrap();
+        let scan_mean = scan.iter().map(|p| p[3] as f64).sum::<f64>() / scan.len() as f64;
+        let scan_max = scan.iter().map(|p| p[3]).fold(0.0f32, f32::max);
+        for (split, seed) in [
+            ("single", "1"),
+            ("multi", "2"),
+            ("single", "3"),
+            ("multi", "4"),
+        ] {
+            let out = dir.path().join(format!("out-{normalize}-{split}-{seed}"));
+            let mut args = generate_cmd(s(&manifest), split, &base, &modelnet, &out);
+            args.extend(["--sequences", "0003", "--seed", seed]);
+            run_ok(&args);
+            let n = check_dataset(&m, split, &base, &out);
+            placed += n;
+            // Output folders are what LIDO opens: sequences/'{:04d}'.format(int(seq)).
+            for e in std::fs::read_dir(out.join("sequences")).unwrap() {
+                let name = e.unwrap().file_name().into_string().unwrap();
+                assert_eq!(name, format!("{:04}", name.parse::<u32>().unwrap()));
+            }
+            assert!(out.join("sequences/0003/velodyne/000000.bin").is_file());
+            assert!(out.join("sequences/0003/labels/000000.label").is_file());
+            let ds = DatasetJson::read(&out).unwrap();
+            assert_eq!(
+                ds.identity.sequences,
+                ["0003"],
+                "the subset is the run's identity"
+            );
+            assert_eq!(ds.anomaly_label, 100);
+            // Object intensity follows the scan's own scale (0-255 or 0-1), near its mean.
+            let line = &read_insertions(&out).unwrap()[0];
+            let k: usize = line.objects.iter().map(|o| o.points).sum();
+            if k == 0 {
+                continue;
+            }
+            let pts = read_scan(&out.join("sequences/0003/velodyne/000000.bin")).unwrap();
+            let obj = &pts[pts.len() - k..];
+            let mean = obj.iter().map(|p| p[3] as f64).sum::<f64>() / k as f64;
+            assert!(
+                mean > 0.1 * scan_mean && mean < 5.0 * scan_mean,
+                "normalised {normalize}: object mean intensity {mean}, scan mean {scan_mean}"
+            );
+            assert!(obj.iter().all(|p| p[3] >= 0.0 && p[3] <= scan_max));
+        }
+    }
+    assert!(
+        placed >= 2,
+        "only {placed} objects placed on the real sweep"
+    );
+}
