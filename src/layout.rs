@@ -1,4 +1,4 @@
-//! Base-dataset layouts (PROTOCOL.md section 1): where the scans and labels of a dataset live.
+//! Base-dataset layouts (§1): where the scans and labels of a dataset live.
 
 use std::path::{Path, PathBuf};
 

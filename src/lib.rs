@@ -1,6 +1,7 @@
 //! lidar-ood: regenerate, score and visualize 3D LiDAR anomaly segmentation benchmarks.
 //!
-//! The protocol is `PROTOCOL.md` of the project; dataset differences live in `manifests/`.
+//! What it implements is `PROTOCOL.md` (the code cites its sections as §N); dataset differences
+//! live in `manifests/`.
 
 pub mod baselines;
 pub mod dataset;
@@ -19,3 +20,16 @@ pub mod verify;
 pub mod viz;
 
 pub use error::{Error, Result};
+
+/// Run `f` on a rayon pool of `threads` threads (all cores when None). Outputs never depend on
+/// the count (§7).
+pub fn with_threads<T: Send>(
+    threads: Option<usize>,
+    f: impl FnOnce() -> Result<T> + Send,
+) -> Result<T> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.unwrap_or(0))
+        .build()
+        .map_err(|e| Error::usage(format!("thread pool: {e}")))?;
+    pool.install(f)
+}

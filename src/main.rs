@@ -18,8 +18,6 @@ enum Command {
     Demo(cmd::demo::Args),
     Visualize(cmd::visualize::Args),
     Verify(cmd::verify::Args),
-    /// Time generate and score against the NumPy references.
-    Bench(cmd::bench::Args),
 }
 
 fn main() {
@@ -31,7 +29,6 @@ fn main() {
         Command::Demo(a) => cmd::demo::run(a),
         Command::Visualize(a) => cmd::visualize::run(a),
         Command::Verify(a) => cmd::verify::run(a),
-        Command::Bench(a) => cmd::bench::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e}");

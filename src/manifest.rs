@@ -73,7 +73,7 @@ pub struct Base {
     pub subset_hint: Option<String>,
 }
 
-/// The spherical range image of the sensor (PROTOCOL.md section 4).
+/// The spherical range image of the sensor (§4).
 #[derive(Debug, Clone, Copy, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Sensor {
@@ -202,7 +202,7 @@ pub struct ClassTable {
     pub classes: Vec<ObjectClass>,
     pub excluded: Vec<String>,
     pub noise_sigma_fraction: f64,
-    /// Mean ρ over the classes (ρ̄ of PROTOCOL.md section 5).
+    /// Mean ρ over the classes (ρ̄ of §5).
     pub rho_mean: f64,
 }
 

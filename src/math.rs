@@ -1,6 +1,6 @@
 //! Transcendental functions for everything that shapes output bytes, from the pure-Rust `libm`
 //! crate rather than the platform's C library, so a dataset is bit-identical on glibc, musl and
-//! macOS alike (PROTOCOL.md section 7). `sqrt` and the basic operations are IEEE-exact
+//! macOS alike (§7). `sqrt` and the basic operations are IEEE-exact
 //! everywhere and stay as they are.
 
 use rand::Rng;

@@ -12,7 +12,6 @@ use crate::error::{Error, Result};
 use crate::generate::models::{prepare, PreparedMesh};
 use crate::generate::place::Pose;
 use crate::generate::project::Projection;
-use crate::generate::sample::place_vertices;
 use crate::io::{write_atomic_bytes, Label, Point};
 use crate::manifest::LabelTable;
 
@@ -205,7 +204,7 @@ impl Recorder {
             let mut placed = Vec::new();
             for (k, o) in scan.objects.iter().enumerate() {
                 let mesh = self.mesh(root, &o.model)?;
-                place_vertices(&mesh.mesh.vertices, &o.pose, &mut placed);
+                o.pose.apply(&mesh.mesh.vertices, &mut placed);
                 let v = placed
                     .iter()
                     .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]);

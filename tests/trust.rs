@@ -43,9 +43,19 @@ fn a_folder_is_only_resumed_by_the_run_that_made_it() {
     assert!(run_err(&sharded).contains("shards"));
     assert_eq!(snapshot(&out), before);
 
-    // The same run resumes everything.
-    let again = run_ok(&args(&base, &modelnet, &out, "single", "1"));
-    assert!(again.contains("0 generated, 6 resumed"), "{again}");
+    // The same run resumes everything (the summary as data, with --json).
+    let mut again = args(&base, &modelnet, &out, "single", "1");
+    again.push("--json");
+    let summary: serde_json::Value = serde_json::from_str(&run_ok(&again)).unwrap();
+    assert_eq!(
+        (
+            &summary["scans_processed"],
+            &summary["scans_resumed"],
+            &summary["finalized"]
+        ),
+        (&0.into(), &6.into(), &true.into()),
+        "{summary}"
+    );
     assert_eq!(snapshot(&out), before);
 
     // --force starts over: the result is a fresh multi/2 run, nothing of single/1 is left.

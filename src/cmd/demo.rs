@@ -42,19 +42,7 @@ pub fn run(args: Args) -> lidar_ood::Result<()> {
 
     for split in ["single", "multi"] {
         let out = args.out.join(format!("semantickitti-ood-{split}"));
-        let opts = Options {
-            manifest: manifest.clone(),
-            split: split.into(),
-            base: base.clone(),
-            modelnet: modelnet.clone(),
-            out: out.clone(),
-            seed: None,
-            shard: None,
-            limit: None,
-            sequences: None,
-            force: false,
-            on_scan: None,
-        };
+        let opts = Options::new(manifest.clone(), split, &base, &modelnet, &out);
         let s = generate::run(&opts)?;
         println!("\n== SemanticKITTI-OoD {split}: {} scans, {} objects ({:.2} per scan), {} failed, median {} points/object",
             s.scans, s.objects, s.objects as f64 / s.scans as f64, s.failures, s.median_points_per_object.unwrap_or(0));

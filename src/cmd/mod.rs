@@ -1,6 +1,5 @@
 //! One file per subcommand, each thin over the library: parse, call, print.
 
-pub mod bench;
 pub mod demo;
 pub mod generate;
 pub mod inspect;
@@ -8,16 +7,37 @@ pub mod score;
 pub mod verify;
 pub mod visualize;
 
-/// Run `f` on a rayon pool of `jobs` threads (all cores when None).
-pub fn with_jobs<T: Send>(
-    jobs: Option<usize>,
-    f: impl FnOnce() -> lidar_ood::Result<T> + Send,
-) -> lidar_ood::Result<T> {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(jobs.unwrap_or(0))
-        .build()
-        .map_err(|e| lidar_ood::Error::usage(format!("thread pool: {e}")))?;
-    pool.install(f)
+/// `--jobs`, for every command that works in parallel.
+#[derive(clap::Args)]
+pub struct Jobs {
+    /// Worker threads (default: all cores; outputs do not depend on it).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+}
+
+impl Jobs {
+    pub fn run<T: Send>(
+        &self,
+        f: impl FnOnce() -> lidar_ood::Result<T> + Send,
+    ) -> lidar_ood::Result<T> {
+        lidar_ood::with_threads(self.jobs, f)
+    }
+}
+
+/// `--manifest` for commands that read a dataset: a generated dataset carries its own in
+/// `dataset.json`; any other SemanticKITTI-layout folder is read with this one.
+#[derive(clap::Args)]
+pub struct DatasetManifest {
+    /// Manifest (path or built-in name) for a folder without dataset.json
+    /// [default: semantickitti-ood].
+    #[arg(long)]
+    pub manifest: Option<String>,
+}
+
+impl DatasetManifest {
+    pub fn load(&self) -> lidar_ood::Result<lidar_ood::manifest::Manifest> {
+        lidar_ood::manifest::Manifest::load(self.manifest.as_deref().unwrap_or("semantickitti-ood"))
+    }
 }
 
 /// The paper's Table 5 for a generated dataset: objects per class, total, objects per scan.

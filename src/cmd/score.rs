@@ -2,11 +2,10 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use lidar_ood::io::write_atomic_bytes;
-use lidar_ood::manifest::Manifest;
 use lidar_ood::score::predictions::Method;
 use lidar_ood::score::{score, Dataset, Protocol, Report};
 
-/// Score methods' predictions on an OoD dataset (STU-compatible, PROTOCOL.md section 8).
+/// Score methods' predictions on an OoD dataset (STU-compatible, §8).
 #[derive(clap::Args)]
 pub struct Args {
     /// Generated OoD folder (or any SemanticKITTI-layout folder with --anomaly-label).
@@ -23,14 +22,13 @@ pub struct Args {
     /// Anomaly label (default: from dataset.json).
     #[arg(long)]
     anomaly_label: Option<u16>,
-    /// Manifest whose label table gives the mIoU learning map when the dataset has no dataset.json.
-    #[arg(long, default_value = "semantickitti-ood")]
-    manifest: String,
+    #[command(flatten)]
+    manifest: crate::cmd::DatasetManifest,
     /// Write every number as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
-    #[arg(long)]
-    jobs: Option<usize>,
+    #[command(flatten)]
+    jobs: crate::cmd::Jobs,
 }
 
 pub fn run(args: Args) -> lidar_ood::Result<()> {
@@ -39,7 +37,7 @@ pub fn run(args: Args) -> lidar_ood::Result<()> {
             "more --instances than --predictions",
         ));
     }
-    let labels = Manifest::load(&args.manifest)?.labels;
+    let labels = args.manifest.load()?.labels;
     let ds = Dataset::open(&args.dataset, args.anomaly_label, labels)?;
     let methods = args
         .predictions
@@ -47,7 +45,7 @@ pub fn run(args: Args) -> lidar_ood::Result<()> {
         .enumerate()
         .map(|(k, p)| Method::new(p, args.instances.get(k).cloned()))
         .collect::<lidar_ood::Result<Vec<_>>>()?;
-    let report = crate::cmd::with_jobs(args.jobs, || score(&ds, &methods, args.protocol))?;
+    let report = args.jobs.run(|| score(&ds, &methods, args.protocol))?;
     print!("{}", table(&report));
     if let Some(p) = &args.json {
         write_atomic_bytes(

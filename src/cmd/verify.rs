@@ -21,14 +21,13 @@ pub struct Args {
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
-    jobs: Option<usize>,
+    #[command(flatten)]
+    jobs: crate::cmd::Jobs,
 }
 
 pub fn run(args: Args) -> lidar_ood::Result<()> {
     let inputs = args.base.as_deref().zip(args.modelnet.as_deref());
-    let report = crate::cmd::with_jobs(args.jobs, || {
+    let report = args.jobs.run(|| {
         verify(&VerifyOptions {
             dataset: &args.dataset,
             inputs,

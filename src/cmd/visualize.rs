@@ -1,6 +1,5 @@
 use std::path::PathBuf;
 
-use lidar_ood::manifest::Manifest;
 use lidar_ood::viz::{record, RecordOptions};
 
 /// Record scans, inserted objects and predictions for the Rerun viewer.
@@ -26,9 +25,8 @@ pub struct Args {
     /// Stream to a newly spawned viewer (needs `rerun` on PATH).
     #[arg(long)]
     spawn: bool,
-    /// Manifest for a dataset without dataset.json.
-    #[arg(long)]
-    manifest: Option<String>,
+    #[command(flatten)]
+    manifest: crate::cmd::DatasetManifest,
 }
 
 /// `08/000100..08/000140` -> ("08/000100", "08/000140"); one key -> (key, key).
@@ -40,7 +38,7 @@ pub fn parse_range(s: &str) -> (String, String) {
 }
 
 pub fn run(args: Args) -> lidar_ood::Result<()> {
-    let manifest = args.manifest.as_deref().map(Manifest::load).transpose()?;
+    let manifest = args.manifest.load()?;
     let n = record(&RecordOptions {
         dataset: &args.dataset,
         range: args.scans.as_deref().map(parse_range),
@@ -48,7 +46,7 @@ pub fn run(args: Args) -> lidar_ood::Result<()> {
         predictions: args.predictions.as_deref(),
         modelnet: args.modelnet.as_deref(),
         rrd: args.rrd.as_deref(),
-        manifest: manifest.as_ref(),
+        manifest: Some(&manifest),
     })?;
     match &args.rrd {
         Some(p) => println!(

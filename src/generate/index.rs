@@ -7,62 +7,9 @@ use std::cell::Cell;
 use crate::io::{Label, Point};
 use crate::manifest::PlacementRules;
 
-use super::place::{AllowedSurfaces, SurfaceGrid};
-use super::project::{azimuth_bucket, for_each_bucket, rectangle_buckets, AZIMUTH_BUCKETS};
+use super::azimuth::{azimuth_bucket, for_each_bucket, rectangle_buckets, AZIMUTH_BUCKETS};
+use super::grid::{AllowedSurfaces, Buckets, SurfaceGrid};
 use super::shade::ScanIntensity;
-
-/// Stable counting sort of point indices by a small integer key, reusing its memory:
-/// the points with key k are `of(k)`, in ascending index order.
-#[derive(Default)]
-pub struct Buckets {
-    start: Vec<u32>,
-    order: Vec<u32>,
-}
-
-impl Buckets {
-    /// Start counting for `keys` keys.
-    pub fn reset(&mut self, keys: usize) {
-        self.start.clear();
-        self.start.resize(keys + 1, 0);
-    }
-
-    #[inline]
-    pub fn count(&mut self, key: u32) {
-        self.start[key as usize + 1] += 1;
-    }
-
-    /// After counting: turn counts into offsets.
-    pub fn offsets(&mut self) {
-        let mut acc = 0u32;
-        for s in &mut self.start {
-            acc += *s;
-            *s = acc;
-        }
-        self.order.clear();
-        self.order.resize(acc as usize, 0);
-    }
-
-    /// After `offsets`, place point `i` (call in descending index order): each key's range is
-    /// filled from its end, so the order within a key is ascending.
-    #[inline]
-    pub fn place(&mut self, key: u32, i: u32) {
-        let slot = &mut self.start[key as usize + 1];
-        *slot -= 1;
-        self.order[*slot as usize] = i;
-    }
-
-    /// After every point is placed, `start[k + 1]` holds key k's start: shift back by one.
-    pub fn finish(&mut self) {
-        let total = self.order.len() as u32;
-        self.start.copy_within(1.., 0);
-        *self.start.last_mut().expect("reset first") = total;
-    }
-
-    #[inline]
-    pub fn of(&self, key: usize) -> &[u32] {
-        &self.order[self.start[key] as usize..self.start[key + 1] as usize]
-    }
-}
 
 /// Scan points by azimuth bucket, so an object looks only at the points in its own sector.
 /// Points on the surface grid are found through the grid: which grid cells a bucket's sector

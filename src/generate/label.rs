@@ -1,4 +1,4 @@
-//! Stage "label": the output scan and its labels (PROTOCOL.md section 6).
+//! Stage "label": the output scan and its labels (§6).
 //!
 //! The output is described, not copied: the surviving base points are runs of the input
 //! between the removed ones, written straight from the input buffer, then each object's points.
@@ -58,10 +58,6 @@ impl<'a> OutputScan<'a> {
     pub fn len(&self) -> usize {
         self.base_points.len() - self.removed.len()
             + self.objects.iter().map(|o| o.points.len()).sum::<usize>()
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
     }
 
     /// The runs of base points between removed ones.

@@ -1,16 +1,24 @@
 //! `lidar-ood generate`: one split of an OoD dataset from a base dataset and ModelNet40.
+//!
+//! `scan::generate_scan` is the protocol for one scan, stage by stage; this module runs it
+//! over a split (threads, shards, resume, the run identity, the dataset-level files). The
+//! stages a user may want on their own (draws, placement geometry, projection, records, the
+//! random streams, the mesh cache) are public; the rest is the generator's inside.
 
-pub mod index;
-pub mod label;
+pub(crate) mod azimuth;
+pub(crate) mod grid;
+pub(crate) mod index;
+pub(crate) mod label;
 pub mod models;
-pub mod occlude;
+pub(crate) mod occlude;
 pub mod place;
 pub mod project;
 pub mod record;
 pub mod rng;
 pub mod sample;
-pub mod scan;
-pub mod shade;
+pub(crate) mod scan;
+pub(crate) mod shade;
+pub(crate) mod surface;
 
 use std::cell::RefCell;
 use std::collections::BTreeMap;
@@ -77,6 +85,27 @@ pub struct Options {
     pub on_scan: Option<Box<dyn Fn() + Sync>>,
 }
 
+impl Options {
+    /// A run of `split` of `manifest` from `base` and `modelnet` into `out`, with the
+    /// manifest's seed, all scans, no shard.
+    pub fn new(manifest: Manifest, split: &str, base: &Path, modelnet: &Path, out: &Path) -> Self {
+        Options {
+            manifest,
+            split: split.to_string(),
+            base: base.to_path_buf(),
+            modelnet: modelnet.to_path_buf(),
+            out: out.to_path_buf(),
+            seed: None,
+            shard: None,
+            limit: None,
+            sequences: None,
+            force: false,
+            on_scan: None,
+        }
+    }
+}
+
+/// What a run did (`generate --json` prints it).
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
     pub scans: usize,
@@ -96,6 +125,37 @@ fn sequences(opts: &Options) -> Vec<String> {
     opts.sequences
         .clone()
         .unwrap_or_else(|| opts.manifest.file.base.sequences.clone())
+}
+
+impl std::fmt::Display for Summary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} scans ({} generated, {} resumed), {} objects placed, {} failed",
+            self.scans, self.scans_processed, self.scans_resumed, self.objects, self.failures
+        )?;
+        if !self.failures_by_reason.is_empty() {
+            let reasons: Vec<String> = self
+                .failures_by_reason
+                .iter()
+                .map(|(r, n)| format!("{r} {n}"))
+                .collect();
+            write!(f, " ({})", reasons.join(", "))?;
+        }
+        match self.median_points_per_object {
+            Some(m) => write!(f, ", median {m} points/object")?,
+            None => write!(f, ", median - points/object")?,
+        }
+        write!(f, ", {:.2} s", self.seconds)?;
+        if !self.finalized {
+            write!(
+                f,
+                "; {} scans of other shards still missing, not finalized",
+                self.missing_scans
+            )?;
+        }
+        Ok(())
+    }
 }
 
 /// The list of scans this run covers (before sharding), in stable sorted order.
@@ -244,7 +304,7 @@ fn with_run_context<T>(
     index.require_complete()?;
     before_work()?;
     let models = MeshCache::new(index);
-    let surfaces = place::AllowedSurfaces::new(&rules.surfaces, &m.labels);
+    let surfaces = grid::AllowedSurfaces::new(&rules.surfaces, &m.labels);
     f(&RunContext {
         ctx: Context {
             split: rules,

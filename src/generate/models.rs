@@ -23,7 +23,7 @@ pub struct PreparedMesh {
 }
 
 /// A mesh parsed at most once; a parse error is kept as text and reported to every caller.
-type Slot = OnceLock<Result<Arc<PreparedMesh>, String>>;
+type Slot = OnceLock<Result<Arc<PreparedMesh>, (PathBuf, String)>>;
 
 pub struct MeshCache {
     index: ModelIndex,
@@ -64,13 +64,19 @@ impl MeshCache {
             .ok_or_else(|| Error::usage(format!("class {class} is not indexed")))?;
         let path = &self.index.by_class[class][model];
         let slot = &self.slots[ci][model];
+        // A failure is kept as (file, what is wrong), so every scan that draws the model reports
+        // the same error about the mesh file.
         slot.get_or_init(|| {
             prepare(path, &self.index.root)
                 .map(Arc::new)
-                .map_err(|e| e.to_string())
+                .map_err(|e| match e {
+                    Error::Io { path, source } => (path, source.to_string()),
+                    Error::Invalid { path, message } => (path, message),
+                    Error::Usage(message) => (path.clone(), message),
+                })
         })
         .clone()
-        .map_err(Error::Usage)
+        .map_err(|(path, message)| Error::invalid(path, message))
     }
 }
 

@@ -1,13 +1,23 @@
 //! Stage "occlude": one z-buffer over the scan and the placed objects' surface samples
-//! (PROTOCOL.md section 4). Only the cells an object touches are ever examined.
+//! (§4). Only the cells an object touches are ever examined.
 
 use crate::io::Point;
 use crate::manifest::PlacementRules;
 
+use super::azimuth::{column_buckets, mark_buckets, AZIMUTH_BUCKETS};
 use super::index::ScanIndex;
-use super::place::Rejection;
-use super::project::{column_buckets, mark_buckets, Projection, AZIMUTH_BUCKETS};
-use super::sample::SurfaceSample;
+use super::project::Projection;
+use super::record::Rejection;
+use super::surface::SurfaceSample;
+
+/// A placed mesh as the z-buffer sees it: its dense surface samples, with the placed vertices
+/// and triangles they lie on (for the winning face's normal).
+#[derive(Clone, Copy)]
+pub struct PlacedSurface<'a> {
+    pub samples: &'a [SurfaceSample],
+    pub placed: &'a [[f64; 3]],
+    pub triangles: &'a [[u32; 3]],
+}
 
 /// The object layer of the range image: which object won each cell, at what range, with
 /// which surface normal. Scan ranges are filled in lazily, only for touched cells.
@@ -86,13 +96,16 @@ impl ObjectLayer {
     /// the scan points of such a cell stay.
     pub fn try_add(
         &mut self,
-        samples: &[SurfaceSample],
-        placed: &[[f64; 3]],
-        triangles: &[[u32; 3]],
+        surface: &PlacedSurface,
         points: &[Point],
         index: &ScanIndex,
         rules: &PlacementRules,
     ) -> Result<usize, Rejection> {
+        let PlacedSurface {
+            samples,
+            placed,
+            triangles,
+        } = *surface;
         let min_visible = rules.min_visible_points;
         self.attempt += 1;
         let stamp = self.attempt;
@@ -132,10 +145,10 @@ impl ObjectLayer {
         for &c in &self.touched {
             let c = c as usize;
             self.scan_known[c] = true;
-            if !self
-                .proj
-                .emits_within(c, self.best_range[c], rules.radius_m)
-            {
+            // The horizontal distance never exceeds the range: only cells at the radius's
+            // edge need the exact test (on the float32 point that would be written).
+            let r = self.best_range[c];
+            if r > rules.radius_m - 1e-3 && !self.proj.emits_within(c, r, rules.radius_m) {
                 self.best_range[c] = f64::INFINITY; // never nearer than anything: no part
             }
         }
@@ -197,15 +210,14 @@ impl ObjectLayer {
             .map(move |c| (c, self.range[c], self.normal[c]))
     }
 
-    /// The scan points that lie in object-won cells (they are behind an object), ascending
-    /// into `removed`; returns how many each object removed.
-    pub fn removed_scan_points(
+    /// The scan points that lie in object-won cells (they are behind an object), ascending,
+    /// and how many each object removed.
+    pub fn occluded_scan_points(
         &self,
         points: &[Point],
         index: &ScanIndex,
-        removed: &mut Vec<u32>,
-    ) -> Vec<usize> {
-        removed.clear();
+    ) -> (Vec<u32>, Vec<usize>) {
+        let mut removed = Vec::new();
         let mut per_object = vec![0; self.cells_of.len()];
         index.points_in(&self.marked, |i| {
             let (c, _) = self.proj.cell_of_point(&points[i]);
@@ -215,7 +227,7 @@ impl ObjectLayer {
             }
         });
         removed.sort_unstable();
-        per_object
+        (removed, per_object)
     }
 
     pub fn projection(&self) -> &Projection {

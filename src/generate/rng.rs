@@ -1,4 +1,4 @@
-//! Per-scan portable random streams (PROTOCOL.md section 7).
+//! Per-scan portable random streams (§7).
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

@@ -1,4 +1,8 @@
-//! One scan through the protocol: sample, (index), place, project, occlude, shade, label.
+//! One scan through the protocol: `generate_scan` is the table of contents, one named call per
+//! stage (sample, index, place, occlude, re-project and shade, label, record); each stage is a
+//! module of its own with plain data in and out.
+
+use std::sync::Arc;
 
 use rand_chacha::ChaCha8Rng;
 
@@ -7,17 +11,17 @@ use crate::io::{Label, Point};
 use crate::manifest::{ClassTable, PlacementRules, SplitRules};
 use crate::math::hypot;
 
+use super::grid::AllowedSurfaces;
 use super::index::ScanIndex;
 use super::label::{object_labels, ObjectPoints};
 use super::models::{MeshCache, PreparedMesh};
-use super::occlude::ObjectLayer;
-use super::place::{
-    fit_ground, free_space, AllowedSurfaces, Footprint, GroundPlane, Pose, Rejection,
-};
+use super::occlude::{ObjectLayer, PlacedSurface};
+use super::place::{fit_ground, free_space, Footprint, GroundPlane, Pose};
 use super::project::Projection;
-use super::record::{FailureRecord, ObjectRecord, PoseRecord};
-use super::sample::{draw_objects, place_vertices, sample_surface, ObjectDraw, SurfaceSample};
-use super::shade::object_intensity;
+use super::record::{FailureRecord, ObjectRecord, PoseRecord, Rejection};
+use super::sample::{draw_objects, ObjectDraw};
+use super::shade::{object_intensity, BeamHit, Material, ScanIntensity};
+use super::surface::{sample_surface, SurfaceSample};
 
 /// Everything a scan needs that is the same for the whole run.
 pub struct Context<'a> {
@@ -39,19 +43,21 @@ pub struct GeneratedScan {
     pub failures: Vec<FailureRecord>,
 }
 
-/// An object that found its place, before shading.
-struct Placement {
-    draw: ObjectDraw,
-    mesh: std::sync::Arc<PreparedMesh>,
-    pose: Pose,
-    footprint: Footprint,
-    ground: GroundPlane,
-    attempts: usize,
+impl GeneratedScan {
+    /// A scan that receives no object: written as it was read.
+    fn untouched() -> Self {
+        GeneratedScan {
+            removed: vec![],
+            object_points: vec![],
+            objects: vec![],
+            failures: vec![],
+        }
+    }
 }
 
-/// Memory a thread reuses from scan to scan: the scan indexes, the object layer (H x W
-/// cells, reset cell by cell) and the sampling buffers. Nothing in it carries over between
-/// scans but capacity.
+/// Memory a thread reuses from scan to scan: the scan index, the object layer (H x W cells,
+/// reset cell by cell) and the sampling buffers. Nothing in it carries over between scans but
+/// capacity.
 #[derive(Default)]
 pub struct Workspace {
     layer: Option<ObjectLayer>,
@@ -67,123 +73,324 @@ pub fn generate_scan(
     ws: &mut Workspace,
     rng: &mut ChaCha8Rng,
 ) -> Result<GeneratedScan> {
-    // sample: does this scan get objects, and which?
+    // sample (§1-2): does this scan get objects, and which?
     let draws = draw_objects(ctx.split, ctx.classes, ctx.models, rng);
     if draws.is_empty() {
-        return Ok(GeneratedScan {
-            removed: vec![],
-            object_points: vec![],
-            objects: vec![],
-            failures: vec![],
-        });
+        return Ok(GeneratedScan::untouched());
     }
-    if !ws.layer.as_ref().is_some_and(|l| l.fits(&ctx.projection)) {
-        ws.layer = Some(ObjectLayer::new(ctx.projection));
-    }
-    let layer = ws.layer.as_mut().expect("just made");
-    layer.reset();
     // index: what the stages look up in the base scan, built once per scan.
-    ws.index.rebuild(points, labels, ctx.surfaces, ctx.rules);
-    insert(ctx, points, draws, &ws.index, layer, &mut ws.scratch, rng)
+    let (scan, layer, scratch) = ws.prepare(ctx, points, labels);
+    // place (§3), each object in turn; a proposal's visibility is judged through occlusion.
+    let (placements, failures) = place_objects(ctx, &scan, draws, layer, scratch, rng)?;
+    // occlude (§4): the scan points that lie behind an object.
+    let (removed, removed_per_object) = layer.occluded_scan_points(scan.points, scan.index);
+    // re-project and shade (§4-5): one point per object-won cell, with its intensity.
+    let shaded: Vec<Vec<Point>> = (0..placements.len())
+        .map(|k| reproject_and_shade(ctx, layer, k, &placements[k], &scan.index.intensity, rng))
+        .collect();
+    // label (§6): the anomaly label and a fresh instance id per object.
+    let object_points = label_objects(ctx, scan.index.max_instance, shaded)?;
+    // record (§6): what insertions.jsonl says about each object.
+    let objects = record_objects(&placements, &object_points, &removed_per_object);
+    Ok(GeneratedScan {
+        removed,
+        object_points,
+        objects,
+        failures,
+    })
 }
 
-fn insert(
+/// The base scan with its index: what every stage reads.
+struct IndexedScan<'s> {
+    points: &'s [Point],
+    index: &'s ScanIndex,
+}
+
+impl Workspace {
+    /// Index the scan and clear the object layer for it.
+    fn prepare<'s>(
+        &'s mut self,
+        ctx: &Context,
+        points: &'s [Point],
+        labels: &[Label],
+    ) -> (IndexedScan<'s>, &'s mut ObjectLayer, &'s mut Scratch) {
+        if !self.layer.as_ref().is_some_and(|l| l.fits(&ctx.projection)) {
+            self.layer = Some(ObjectLayer::new(ctx.projection));
+        }
+        let layer = self.layer.as_mut().expect("just made");
+        layer.reset();
+        self.index.rebuild(points, labels, ctx.surfaces, ctx.rules);
+        let scan = IndexedScan {
+            points,
+            index: &self.index,
+        };
+        (scan, layer, &mut self.scratch)
+    }
+}
+
+/// A drawn object with its mesh and the size of its scaled bounding box.
+struct Candidate {
+    draw: ObjectDraw,
+    mesh: Arc<PreparedMesh>,
+    /// Metres per model unit.
+    scale: f64,
+    /// Footprint half extents and height after scaling (m).
+    hx: f64,
+    hy: f64,
+    height: f64,
+}
+
+impl Candidate {
+    fn new(ctx: &Context, draw: ObjectDraw) -> Result<Self> {
+        let mesh = ctx.models.get(&draw.class, draw.model)?;
+        let scale = draw.size_m / mesh.max_extent;
+        let (lo, hi) = mesh.mesh.bounds();
+        Ok(Candidate {
+            hx: lo[0].abs().max(hi[0].abs()) * scale,
+            hy: lo[1].abs().max(hi[1].abs()) * scale,
+            height: hi[2] * scale,
+            draw,
+            mesh,
+            scale,
+        })
+    }
+
+    /// The footprint if the object stood at (x, y).
+    fn footprint_at(&self, (cx, cy): (f64, f64)) -> Footprint {
+        Footprint {
+            cx,
+            cy,
+            yaw: self.draw.yaw,
+            hx: self.hx,
+            hy: self.hy,
+            height: self.height,
+        }
+    }
+}
+
+/// An object that found its place.
+struct Placement {
+    object: Candidate,
+    pose: Pose,
+    footprint: Footprint,
+    ground: GroundPlane,
+    attempts: usize,
+}
+
+/// Reused buffers of the placement checks.
+#[derive(Default)]
+struct Scratch {
+    placed: Vec<[f64; 3]>,
+    angles: Vec<[f64; 2]>,
+    samples: Vec<SurfaceSample>,
+}
+
+/// Place the drawn objects one after the other (§3.5): each gets up to `attempts` proposals;
+/// the first that passes every check is committed to the object layer, and an object that
+/// never fits is recorded as a failure.
+fn place_objects(
     ctx: &Context,
-    points: &[Point],
+    scan: &IndexedScan,
     draws: Vec<ObjectDraw>,
-    index: &ScanIndex,
     layer: &mut ObjectLayer,
     scratch: &mut Scratch,
     rng: &mut ChaCha8Rng,
-) -> Result<GeneratedScan> {
-    // place + project + occlude, one object after the other.
-    let mut placements: Vec<Placement> = Vec::new();
-    let mut failures = Vec::new();
+) -> Result<(Vec<Placement>, Vec<FailureRecord>)> {
+    let mut placer = Placer {
+        ctx,
+        scan,
+        layer,
+        scratch,
+    };
+    let (mut placements, mut failures) = (Vec::new(), Vec::new());
     for draw in draws {
-        let mesh = ctx.models.get(&draw.class, draw.model)?;
-        match place_object(
-            ctx,
-            &draw,
-            &mesh,
-            points,
-            index,
-            layer,
-            &placements,
-            scratch,
-            rng,
-        ) {
-            Ok((pose, footprint, ground, attempts)) => placements.push(Placement {
-                draw,
-                mesh,
-                pose,
-                footprint,
-                ground,
-                attempts,
-            }),
-            Err((reason, attempts)) => failures.push(FailureRecord {
-                class: draw.class.clone(),
-                model: mesh.rel_path.clone(),
-                reason,
-                attempts,
-            }),
+        let object = Candidate::new(ctx, draw)?;
+        match placer.place(object, &placements, rng) {
+            Ok(placement) => placements.push(placement),
+            Err(failure) => failures.push(failure),
         }
     }
+    Ok((placements, failures))
+}
 
-    // occlude: scan points in object-won cells are behind an object.
-    let mut removed = Vec::new();
-    let removed_per_object = layer.removed_scan_points(points, index, &mut removed);
+/// What placing an object consults and changes.
+struct Placer<'p, 's> {
+    ctx: &'p Context<'p>,
+    scan: &'p IndexedScan<'s>,
+    layer: &'p mut ObjectLayer,
+    scratch: &'p mut Scratch,
+}
 
-    // re-project one point per won cell, and shade it.
-    let scan_intensity = &index.intensity;
-    let mut shaded = Vec::with_capacity(placements.len());
-    for (k, pl) in placements.iter().enumerate() {
-        let proj = layer.projection();
-        let (mut xyz, mut beams, mut normals) = (Vec::new(), Vec::new(), Vec::new());
-        // Every final cell emits its point: the layer let no cell past the radius take part.
-        for (cell, range, normal) in layer.final_cells(k) {
+impl Placer<'_, '_> {
+    /// Up to `attempts` proposals; the first that passes `check_proposal` is the placement.
+    /// A failure records the reason of the last proposal and how many were made.
+    fn place(
+        &mut self,
+        object: Candidate,
+        placed: &[Placement],
+        rng: &mut ChaCha8Rng,
+    ) -> std::result::Result<Placement, FailureRecord> {
+        let (mut reason, mut attempts) = (Rejection::NoAllowedSurface, 0);
+        for attempt in 1..=self.ctx.rules.attempts {
+            attempts = attempt;
+            let Some(spot) = self.scan.index.grid.propose(rng) else {
+                reason = Rejection::NoAllowedSurface;
+                break;
+            };
+            let footprint = object.footprint_at(spot);
+            match self.check_proposal(&object, &footprint, placed) {
+                Ok((pose, ground)) => {
+                    return Ok(Placement {
+                        object,
+                        pose,
+                        footprint,
+                        ground,
+                        attempts: attempt,
+                    })
+                }
+                Err(r) => reason = r,
+            }
+        }
+        Err(FailureRecord {
+            class: object.draw.class.clone(),
+            model: object.mesh.rel_path.clone(),
+            reason,
+            attempts,
+        })
+    }
+
+    /// The §3 checks of one proposal, cheapest first; the first that fails rejects it. On
+    /// success the object is committed to the object layer.
+    fn check_proposal(
+        &mut self,
+        object: &Candidate,
+        fp: &Footprint,
+        placed: &[Placement],
+    ) -> std::result::Result<(Pose, GroundPlane), Rejection> {
+        let rules = self.ctx.rules;
+        let (grid, points) = (&self.scan.index.grid, self.scan.points);
+        // §3.1: the whole footprint within the radius.
+        if fp
+            .corners()
+            .iter()
+            .any(|c| hypot(c[0], c[1]) > rules.radius_m)
+        {
+            return Err(Rejection::OutsideRadius);
+        }
+        // §3.3: not on an object already placed in this scan.
+        if placed
+            .iter()
+            .any(|p| p.footprint.overlaps(fp, rules.free_space_margin_m))
+        {
+            return Err(Rejection::OverlapsObject);
+        }
+        // §3.2: a ground plane under the footprint, not too steep.
+        let support = hypot(fp.hx, fp.hy) + rules.support_margin_m;
+        let ground = fit_ground(grid, points, fp.cx, fp.cy, support, rules)?;
+        // §3.3: nothing of another class inside the object's box.
+        free_space(grid, points, fp, &ground, rules)?;
+        // The lowest point on the plane; every vertex within the radius.
+        let pose = Pose {
+            x: fp.cx,
+            y: fp.cy,
+            z: ground.height(fp.cx, fp.cy),
+            yaw: fp.yaw,
+            scale: object.scale,
+        };
+        let mesh = &object.mesh.mesh;
+        let s = &mut *self.scratch;
+        pose.apply(&mesh.vertices, &mut s.placed);
+        let r2_max = rules.radius_m * rules.radius_m;
+        if s.placed.iter().any(|v| v[0] * v[0] + v[1] * v[1] > r2_max) {
+            return Err(Rejection::OutsideRadius);
+        }
+        // §3.4: visible after occlusion (§4), judged on the dense surface sampling.
+        let cell_size = self.layer.projection().cell_size();
+        sample_surface(
+            &s.placed,
+            &mesh.triangles,
+            cell_size,
+            &mut s.angles,
+            &mut s.samples,
+        );
+        let visible = PlacedSurface {
+            samples: &s.samples,
+            placed: &s.placed,
+            triangles: &mesh.triangles,
+        };
+        self.layer
+            .try_add(&visible, points, self.scan.index, rules)?;
+        Ok((pose, ground))
+    }
+}
+
+/// Object `k`'s final cells as points on their beams, shaded (§4 emission, §5).
+fn reproject_and_shade(
+    ctx: &Context,
+    layer: &ObjectLayer,
+    k: usize,
+    placement: &Placement,
+    scan_intensity: &ScanIntensity,
+    rng: &mut ChaCha8Rng,
+) -> Vec<Point> {
+    let proj = layer.projection();
+    // Every final cell emits its point: the layer let no cell past the radius take part.
+    let (xyz, hits): (Vec<[f32; 3]>, Vec<BeamHit>) = layer
+        .final_cells(k)
+        .map(|(cell, range, normal)| {
             let p = proj.reproject(cell, range);
-            xyz.push(proj.emitted_point(cell, range));
-            beams.push(([p[0] / range, p[1] / range, p[2] / range], range));
-            normals.push(normal);
-        }
-        let class = ctx
-            .classes
-            .get(&pl.draw.class)
-            .expect("drawn from the table");
-        let mut intensity = Vec::new();
-        object_intensity(
-            class.rho,
-            ctx.classes.rho_mean,
-            ctx.classes.noise_sigma_fraction,
-            scan_intensity,
-            &beams,
-            &normals,
-            rng,
-            &mut intensity,
-        );
-        shaded.push(
-            xyz.iter()
-                .zip(&intensity)
-                .map(|(p, &i)| [p[0], p[1], p[2], i])
-                .collect::<Vec<Point>>(),
-        );
-    }
+            let hit = BeamHit {
+                direction: [p[0] / range, p[1] / range, p[2] / range],
+                range,
+                normal,
+            };
+            (proj.emitted_point(cell, range), hit)
+        })
+        .unzip();
+    let class = ctx
+        .classes
+        .get(&placement.object.draw.class)
+        .expect("drawn from the table");
+    let material = Material {
+        rho: class.rho,
+        rho_mean: ctx.classes.rho_mean,
+        noise_fraction: ctx.classes.noise_sigma_fraction,
+    };
+    let intensity = object_intensity(&material, scan_intensity, &hits, rng);
+    xyz.iter()
+        .zip(&intensity)
+        .map(|(p, &i)| [p[0], p[1], p[2], i])
+        .collect()
+}
 
-    // label: the objects get the anomaly label and fresh instance ids.
-    let object_labels = object_labels(index.max_instance, shaded.len(), ctx.anomaly_label)?;
-    let object_points: Vec<ObjectPoints> = shaded
+/// Each object's points with the anomaly label and its fresh instance id.
+fn label_objects(
+    ctx: &Context,
+    max_instance: u16,
+    shaded: Vec<Vec<Point>>,
+) -> Result<Vec<ObjectPoints>> {
+    let labels = object_labels(max_instance, shaded.len(), ctx.anomaly_label)?;
+    Ok(shaded
         .into_iter()
-        .zip(&object_labels)
-        .map(|(points, &label)| ObjectPoints { points, label })
-        .collect();
-    let records = placements
+        .zip(labels)
+        .map(|(points, label)| ObjectPoints { points, label })
+        .collect())
+}
+
+/// What `insertions.jsonl` says about each placed object.
+fn record_objects(
+    placements: &[Placement],
+    object_points: &[ObjectPoints],
+    removed_per_object: &[usize],
+) -> Vec<ObjectRecord> {
+    placements
         .iter()
-        .zip(&object_points)
+        .zip(object_points)
         .zip(removed_per_object)
-        .map(|((pl, obj), removed)| ObjectRecord {
-            class: pl.draw.class.clone(),
-            model: pl.mesh.rel_path.clone(),
-            model_sha256: pl.mesh.sha256.clone(),
+        .map(|((pl, obj), &removed)| ObjectRecord {
+            class: pl.object.draw.class.clone(),
+            model: pl.object.mesh.rel_path.clone(),
+            model_sha256: pl.object.mesh.sha256.clone(),
             instance: obj.label.instance(),
             pose: PoseRecord {
                 x: pl.pose.x,
@@ -191,7 +398,7 @@ fn insert(
                 z: pl.pose.z,
                 yaw: pl.pose.yaw,
             },
-            size_m: pl.draw.size_m,
+            size_m: pl.object.draw.size_m,
             scale: pl.pose.scale,
             half_extent_m: [pl.footprint.hx, pl.footprint.hy],
             height_m: pl.footprint.height,
@@ -200,116 +407,5 @@ fn insert(
             removed_scan_points: removed,
             attempts: pl.attempts,
         })
-        .collect();
-    Ok(GeneratedScan {
-        removed,
-        object_points,
-        objects: records,
-        failures,
-    })
-}
-
-#[derive(Default)]
-struct Scratch {
-    placed: Vec<[f64; 3]>,
-    angles: Vec<[f64; 2]>,
-    samples: Vec<SurfaceSample>,
-}
-
-/// Up to `attempts` proposals; the first that passes every check is committed to the layer.
-#[allow(clippy::too_many_arguments)]
-fn place_object(
-    ctx: &Context,
-    draw: &ObjectDraw,
-    mesh: &PreparedMesh,
-    points: &[Point],
-    index: &ScanIndex,
-    layer: &mut ObjectLayer,
-    placed_so_far: &[Placement],
-    scratch: &mut Scratch,
-    rng: &mut ChaCha8Rng,
-) -> Result<(Pose, Footprint, GroundPlane, usize), (Rejection, usize)> {
-    let (rules, grid) = (ctx.rules, &index.grid);
-    let scale = draw.size_m / mesh.max_extent;
-    let (lo, hi) = mesh.mesh.bounds();
-    let (hx, hy, height) = (
-        lo[0].abs().max(hi[0].abs()) * scale,
-        lo[1].abs().max(hi[1].abs()) * scale,
-        hi[2] * scale,
-    );
-    let r2_max = rules.radius_m * rules.radius_m;
-    let mut last = Rejection::NoAllowedSurface;
-    for attempt in 1..=rules.attempts {
-        let Some((x, y)) = grid.propose(rng) else {
-            return Err((Rejection::NoAllowedSurface, attempt));
-        };
-        let footprint = Footprint {
-            cx: x,
-            cy: y,
-            yaw: draw.yaw,
-            hx,
-            hy,
-            height,
-        };
-        let check = (|| {
-            if footprint
-                .corners()
-                .iter()
-                .any(|c| hypot(c[0], c[1]) > rules.radius_m)
-            {
-                return Err(Rejection::OutsideRadius);
-            }
-            if placed_so_far
-                .iter()
-                .any(|p| p.footprint.overlaps(&footprint, rules.free_space_margin_m))
-            {
-                return Err(Rejection::OverlapsObject);
-            }
-            let ground = fit_ground(
-                grid,
-                points,
-                x,
-                y,
-                hypot(hx, hy) + rules.support_margin_m,
-                rules,
-            )?;
-            free_space(grid, points, &footprint, &ground, rules)?;
-            let pose = Pose {
-                x,
-                y,
-                z: ground.height(x, y),
-                yaw: draw.yaw,
-                scale,
-            };
-            place_vertices(&mesh.mesh.vertices, &pose, &mut scratch.placed);
-            if scratch
-                .placed
-                .iter()
-                .any(|v| v[0] * v[0] + v[1] * v[1] > r2_max)
-            {
-                return Err(Rejection::OutsideRadius);
-            }
-            sample_surface(
-                &scratch.placed,
-                &mesh.mesh.triangles,
-                layer.projection().cell_size(),
-                &mut scratch.angles,
-                &mut scratch.samples,
-            );
-            layer.try_add(
-                &scratch.samples,
-                &scratch.placed,
-                &mesh.mesh.triangles,
-                points,
-                index,
-                rules,
-            )?;
-            Ok((pose, ground))
-        })();
-        match check {
-            Ok((pose, ground)) => return Ok((pose, footprint, ground, attempt)),
-            Err(r) => last = r,
-        }
-    }
-    Err((last, rules.attempts))
+        .collect()
 }

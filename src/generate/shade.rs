@@ -1,4 +1,4 @@
-//! Stage "shade": Lambertian intensity of object points (PROTOCOL.md section 5).
+//! Stage "shade": Lambertian intensity of object points (§5).
 
 use crate::math::gaussian;
 use rand_chacha::ChaCha8Rng;
@@ -11,25 +11,42 @@ pub struct ScanIntensity {
     pub max: f64,
 }
 
+/// What an object is made of, with the table it belongs to: its ρ, the table's mean ρ̄ and
+/// the noise as a fraction of the scan's mean.
+#[derive(Debug, Clone, Copy)]
+pub struct Material {
+    pub rho: f64,
+    pub rho_mean: f64,
+    pub noise_fraction: f64,
+}
+
+/// One object point as the beam sees it: unit beam direction, range, face normal.
+#[derive(Debug, Clone, Copy)]
+pub struct BeamHit {
+    pub direction: [f64; 3],
+    pub range: f64,
+    pub normal: [f64; 3],
+}
+
 /// i = ρ |⟨n, r̂⟩| / d², scaled so the object's mean is scan_mean · ρ / ρ̄, plus
-/// N(0, σ · scan_mean), clamped to the scan's own range (within [0, max]).
-/// `beam` holds (unit beam direction, range) per object point; `normals` the face normals.
-#[allow(clippy::too_many_arguments)]
+/// N(0, σ · scan_mean), clamped to the scan's own range (within [0, max]). One value per hit.
 pub fn object_intensity(
-    rho: f64,
-    rho_mean: f64,
-    noise_fraction: f64,
+    material: &Material,
     scan: &ScanIntensity,
-    beams: &[([f64; 3], f64)],
-    normals: &[[f64; 3]],
+    hits: &[BeamHit],
     rng: &mut ChaCha8Rng,
-    out: &mut Vec<f32>,
-) {
-    out.clear();
-    let raw: Vec<f64> = beams
+) -> Vec<f32> {
+    let Material {
+        rho,
+        rho_mean,
+        noise_fraction,
+    } = *material;
+    let raw: Vec<f64> = hits
         .iter()
-        .zip(normals)
-        .map(|((d, r), n)| rho * (n[0] * d[0] + n[1] * d[1] + n[2] * d[2]).abs() / (r * r))
+        .map(|h| {
+            let (d, n, r) = (h.direction, h.normal, h.range);
+            rho * (n[0] * d[0] + n[1] * d[1] + n[2] * d[2]).abs() / (r * r)
+        })
         .collect();
     let raw_mean = raw.iter().sum::<f64>() / raw.len().max(1) as f64;
     let target = scan.mean * rho / rho_mean;
@@ -40,10 +57,12 @@ pub fn object_intensity(
     };
     let sigma = (noise_fraction * scan.mean).max(0.0);
     let (lo, hi) = (scan.min.max(0.0), scan.max.max(0.0));
-    for v in raw {
-        let base = if raw_mean > 0.0 { v * gain } else { target };
-        out.push((base + gaussian(rng, sigma)).clamp(lo, hi) as f32);
-    }
+    raw.into_iter()
+        .map(|v| {
+            let base = if raw_mean > 0.0 { v * gain } else { target };
+            (base + gaussian(rng, sigma)).clamp(lo, hi) as f32
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -57,10 +76,21 @@ mod tests {
             min: 0.0,
             max: 0.99,
         };
-        let mut rng = ChaCha8Rng::seed_from_u64(7);
-        let mut out = Vec::new();
-        object_intensity(rho, 0.4, 0.0, &scan, beams, normals, &mut rng, &mut out);
-        out
+        let material = Material {
+            rho,
+            rho_mean: 0.4,
+            noise_fraction: 0.0,
+        };
+        let hits: Vec<BeamHit> = beams
+            .iter()
+            .zip(normals)
+            .map(|(&(direction, range), &normal)| BeamHit {
+                direction,
+                range,
+                normal,
+            })
+            .collect();
+        object_intensity(&material, &scan, &hits, &mut ChaCha8Rng::seed_from_u64(7))
     }
 
     #[test]

@@ -1,5 +1,5 @@
 //! `lidar-ood score`: STU-compatible point-level, range-binned, object-level and semantic
-//! metrics for one or more methods (PROTOCOL.md section 8).
+//! metrics for one or more methods (§8).
 
 pub mod curve;
 pub mod miou;

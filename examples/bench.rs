@@ -1,5 +1,8 @@
-//! `lidar-ood bench`: speed of generate and score on synthetic KITTI-size scans, side by side
-//! with the NumPy references (`ref_generate.py`, `ref_score.py`) on the same inputs.
+//! The benchmark: speed of generate and score on synthetic KITTI-size scans, side by side with
+//! the NumPy references (`ref_generate.py`, `ref_score.py`) on the same inputs. Kept beside the
+//! product, not in it:
+//!
+//!     cargo run --release --example bench -- --scans 500 --reference ../shared/reference
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -15,17 +18,38 @@ use lidar_ood::score::{score, Dataset, Protocol};
 use lidar_ood::synth::{meshes::write_modelnet_tree, write_base_dataset, SensorProfile};
 use lidar_ood::{Error, Result};
 
-#[derive(clap::Args)]
-pub struct Args {
+#[derive(clap::Parser)]
+struct Args {
     /// Work folder (inputs are made once and reused).
     #[arg(long, default_value = "lidar-ood-bench")]
     out: PathBuf,
     /// Synthetic KITTI-size base scans.
     #[arg(long, default_value_t = 200)]
     scans: usize,
-    /// Folder with ref_generate.py and ref_score.py (skipped when absent).
-    #[arg(long, default_value = "../shared/reference")]
-    reference: PathBuf,
+    /// Folder with ref_generate.py and ref_score.py, run on the same inputs (needs python3
+    /// with NumPy and scikit-learn); without it only our side is timed.
+    #[arg(long)]
+    reference: Option<PathBuf>,
+}
+
+fn main() {
+    let args = <Args as clap::Parser>::parse();
+    if let Err(e) = run(args) {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+/// A reference script of `--reference`, if one was asked for (it must then exist).
+fn reference_script(args: &Args, name: &str) -> Result<Option<PathBuf>> {
+    let Some(dir) = &args.reference else {
+        return Ok(None);
+    };
+    let p = dir.join(name);
+    if !p.is_file() {
+        return Err(Error::invalid(&p, "no such reference script"));
+    }
+    Ok(Some(p))
 }
 
 fn secs(f: impl FnOnce() -> Result<()>) -> Result<f64> {
@@ -56,22 +80,10 @@ fn python(script: &Path, args: &[&Path], extra: &[&str]) -> Result<(f64, String)
 
 fn options(m: &Manifest, split: &str, base: &Path, modelnet: &Path, out: &Path) -> Options {
     let _ = std::fs::remove_dir_all(out);
-    Options {
-        manifest: m.clone(),
-        split: split.into(),
-        base: base.into(),
-        modelnet: modelnet.into(),
-        out: out.into(),
-        seed: None,
-        shard: None,
-        limit: None,
-        sequences: None,
-        force: false,
-        on_scan: None,
-    }
+    Options::new(m.clone(), split, base, modelnet, out)
 }
 
-pub fn run(args: Args) -> Result<()> {
+fn run(args: Args) -> Result<()> {
     let base = args.out.join("base");
     let modelnet = args.out.join("modelnet");
     let n = args.scans;
@@ -106,7 +118,7 @@ pub fn run(args: Args) -> Result<()> {
         .expect("single split")
         .anomalous_fraction = 1.0;
     let single = Manifest::load("semantickitti-ood")?;
-    let reference = args.reference.join("ref_generate.py");
+    let reference = reference_script(&args, "ref_generate.py")?;
     let mut whole_process = Vec::new();
     for (label, m, p) in [
         ("generate, every scan gets an object", &every, "1.0"),
@@ -122,16 +134,16 @@ pub fn run(args: Args) -> Result<()> {
                 let opts = options(m, "single", &base, &modelnet, &out);
                 let _ = Command::new("sync").status();
                 best = best.min(secs(|| {
-                    crate::cmd::with_jobs(Some(jobs), || generate::run(&opts).map(|_| ()))
+                    lidar_ood::with_threads(Some(jobs), || generate::run(&opts).map(|_| ()))
                 })?);
             }
             Ok(best)
         };
         let (t1, t2) = (time(1)?, time(2)?);
-        let r = if reference.exists() {
+        let r = if let Some(reference) = &reference {
             let ro = args.out.join("ref-gen");
             let _ = std::fs::remove_dir_all(&ro);
-            let (whole, stdout) = python(&reference, &[&base, &modelnet, &ro], &["--p", p])?;
+            let (whole, stdout) = python(reference, &[&base, &modelnet, &ro], &["--p", p])?;
             whole_process.push((label, whole, t1));
             // "N scans in T s (M ms/scan)": the script's own timing of its loop.
             stdout
@@ -154,7 +166,7 @@ pub fn run(args: Args) -> Result<()> {
 
     // Scoring: the single split with random scores as text, as the STU layout has them.
     let ds_dir = args.out.join("gen");
-    crate::cmd::with_jobs(None, || {
+    lidar_ood::with_threads(None, || {
         generate::run(&options(&single, "single", &base, &modelnet, &ds_dir)).map(|_| ())
     })?;
     let preds = args.out.join("pred-random");
@@ -187,18 +199,18 @@ pub fn run(args: Args) -> Result<()> {
         secs(|| {
             let ds = Dataset::open(&ds_dir, None, labels.clone())?;
             let methods = vec![Method::new(&preds, None)?];
-            ours = Some(crate::cmd::with_jobs(Some(jobs), || {
+            ours = Some(lidar_ood::with_threads(Some(jobs), || {
                 score(&ds, &methods, Protocol::Stu)
             })?);
             Ok(())
         })
     };
     let (t1, t2) = (score_once(1)?, score_once(2)?);
-    let reference = args.reference.join("ref_score.py");
-    let (r, agree) = if reference.exists() {
-        let (t, stdout) = python(&reference, &[&ds_dir, &preds], &[])?;
+    let reference = reference_script(&args, "ref_score.py")?;
+    let (r, agree) = if let Some(reference) = &reference {
+        let (t, stdout) = python(reference, &[&ds_dir, &preds], &[])?;
         let v: serde_json::Value =
-            serde_json::from_str(&stdout).map_err(|e| Error::invalid(&reference, e.to_string()))?;
+            serde_json::from_str(&stdout).map_err(|e| Error::invalid(reference, e.to_string()))?;
         let m = &ours.as_ref().expect("scored").methods[0];
         let diff = |k: &str, o: Option<f64>| {
             (v[k].as_f64().unwrap_or(f64::NAN) - o.unwrap_or(f64::NAN)).abs()
