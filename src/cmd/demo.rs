@@ -55,7 +55,10 @@ pub fn run(args: Args) -> lidar_ood::Result<()> {
         }
         let ds = Dataset::open(&out, None, manifest.labels.clone())?;
         let report = score(&ds, &methods, Protocol::Stu)?;
-        print!("\n{}", crate::cmd::score::table(&report));
+        print!(
+            "\n{}",
+            lidar_ood::score::table::table(&report, lidar_ood::score::table::TableFormat::Text)
+        );
     }
     // A recording of some scans of the multi split, with the geometric baseline's scores.
     let rrd = args.out.join("demo.rrd");

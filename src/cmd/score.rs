@@ -1,9 +1,10 @@
-use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use lidar_ood::io::write_atomic_bytes;
+use lidar_ood::score::cluster::{Clustering, ThresholdRule};
 use lidar_ood::score::predictions::Method;
-use lidar_ood::score::{score, Dataset, Protocol, Report};
+use lidar_ood::score::table::{table, TableFormat};
+use lidar_ood::score::{score, Dataset, Protocol};
 
 /// Score methods' predictions on an OoD dataset (STU-compatible, §8).
 #[derive(clap::Args)]
@@ -22,6 +23,26 @@ pub struct Args {
     /// Anomaly label (default: from dataset.json).
     #[arg(long)]
     anomaly_label: Option<u16>,
+    /// Object-level metrics for methods without --instances: cluster the points above a
+    /// threshold (Euclidean, connected components at --cluster-radius, as DBSCAN with
+    /// min_samples 1).
+    #[arg(long)]
+    instances_from_scores: bool,
+    /// Score threshold of --instances-from-scores (points with a higher score) [default: 0.5].
+    #[arg(long, requires = "instances_from_scores", conflicts_with = "at_fpr95")]
+    threshold: Option<f64>,
+    /// Cluster at each method's own FPR@95 threshold instead (points scoring at least it).
+    #[arg(long, requires = "instances_from_scores")]
+    at_fpr95: bool,
+    /// Clustering radius (m).
+    #[arg(long, default_value_t = 1.0, requires = "instances_from_scores")]
+    cluster_radius: f64,
+    /// Clusters with fewer points are not instances.
+    #[arg(long, default_value_t = 1, requires = "instances_from_scores")]
+    min_points: usize,
+    /// Table format: text, markdown, latex or csv.
+    #[arg(long, value_enum, default_value = "text")]
+    format: TableFormat,
     #[command(flatten)]
     manifest: crate::cmd::DatasetManifest,
     /// Write every number as JSON here.
@@ -43,10 +64,24 @@ pub fn run(args: Args) -> lidar_ood::Result<()> {
         .predictions
         .iter()
         .enumerate()
-        .map(|(k, p)| Method::new(p, args.instances.get(k).cloned()))
+        .map(|(k, p)| {
+            let mut m = Method::new(p, args.instances.get(k).cloned())?;
+            if args.instances_from_scores {
+                let rule = match (args.at_fpr95, args.threshold) {
+                    (true, _) => ThresholdRule::AtFpr95,
+                    (false, t) => ThresholdRule::Fixed(t.unwrap_or(0.5)),
+                };
+                m.clustering = Some(Clustering {
+                    rule,
+                    radius_m: args.cluster_radius,
+                    min_points: args.min_points,
+                });
+            }
+            Ok(m)
+        })
         .collect::<lidar_ood::Result<Vec<_>>>()?;
     let report = args.jobs.run(|| score(&ds, &methods, args.protocol))?;
-    print!("{}", table(&report));
+    print!("{}", table(&report, args.format));
     if let Some(p) = &args.json {
         write_atomic_bytes(
             p,
@@ -54,71 +89,4 @@ pub fn run(args: Args) -> lidar_ood::Result<()> {
         )?;
     }
     Ok(())
-}
-
-fn fmt(v: Option<f64>) -> String {
-    v.map_or("-".into(), |x| format!("{x:.2}"))
-}
-
-/// The paper's table layout: one row per method.
-pub fn table(r: &Report) -> String {
-    let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "{} scans, anomaly label {}, protocol {:?}",
-        r.scans, r.anomaly_label, r.protocol
-    );
-    let w = r
-        .methods
-        .iter()
-        .map(|m| m.name.len())
-        .max()
-        .unwrap_or(6)
-        .max(6);
-    let _ = writeln!(s, "{:<w$}  {:>7} {:>7} {:>7} {:>10}   AP by range (m): 2.5-10 10-20 20-30 30-40 40-50   scans", "method", "AUROC", "FPR95", "AP", "threshold");
-    for m in &r.methods {
-        let bins: Vec<String> = m
-            .range_ap
-            .iter()
-            .map(|b| format!("{:>6}", fmt(b.ap)))
-            .collect();
-        let thr = m.point.threshold.map_or("-".into(), |t| format!("{t:.4}"));
-        let _ = writeln!(
-            s,
-            "{:<w$}  {:>7} {:>7} {:>7} {:>10}   {:>16}{}   {}",
-            m.name,
-            fmt(m.point.auroc),
-            fmt(m.point.fpr95),
-            fmt(m.point.ap),
-            thr,
-            "",
-            bins.join(" "),
-            m.scans_scored
-        );
-    }
-    if r.methods.iter().any(|m| m.object.is_some()) {
-        let _ = writeln!(
-            s,
-            "\n{:<w$}  {:>7} {:>7} {:>7} {:>7} {:>7} {:>6} {:>6} {:>6}",
-            "method", "RecallQ", "SQ", "RQ", "UQ", "PQ", "TP", "FP", "FN"
-        );
-        for m in &r.methods {
-            if let Some(o) = &m.object {
-                let _ = writeln!(
-                    s,
-                    "{:<w$}  {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>7.2} {:>6} {:>6} {:>6}",
-                    m.name, o.recall_q, o.sq, o.rq, o.uq, o.pq, o.tp, o.fp, o.fn_
-                );
-            }
-        }
-    }
-    for m in &r.methods {
-        if let Some(sem) = &m.semantic {
-            let _ = writeln!(s, "\n{}: mIoU {:.2}", m.name, sem.miou);
-            for (c, v) in &sem.per_class {
-                let _ = writeln!(s, "  {c:<22} {v:>6.2}");
-            }
-        }
-    }
-    s
 }

@@ -1,10 +1,12 @@
 //! `lidar-ood score`: STU-compatible point-level, range-binned, object-level and semantic
 //! metrics for one or more methods (§8).
 
+pub mod cluster;
 pub mod curve;
 pub mod miou;
 pub mod object;
 pub mod predictions;
+pub mod table;
 
 use std::path::{Path, PathBuf};
 
@@ -16,6 +18,7 @@ use crate::io::{read_labeled_scan, read_labels_for, Label, Point};
 use crate::layout::{list_scans, ScanRef};
 use crate::manifest::{BaseLayout, LabelTable};
 
+use cluster::{cluster, Clustering, ThresholdRule};
 use curve::{key, point_metrics, sort_keys, PointMetrics, Pool};
 use miou::{Confusion, SemanticMetrics};
 use object::{match_scan, object_metrics, ObjectCounts, ObjectMetrics};
@@ -104,8 +107,24 @@ pub struct MethodResult {
     pub point: PointMetrics,
     pub range_ap: Vec<RangeBin>,
     pub object: Option<ObjectMetrics>,
+    /// Where the object level's instances came from.
+    pub instances: Option<InstanceSource>,
     pub semantic: Option<SemanticMetrics>,
     pub scans_scored: usize,
+}
+
+/// The predicted instances the object-level metrics used.
+#[derive(Debug, Clone, Serialize)]
+#[serde(tag = "from", rename_all = "kebab-case")]
+pub enum InstanceSource {
+    /// Instance label files (`--instances`).
+    Files { path: PathBuf },
+    /// Clustered from the point scores (`--instances-from-scores`), at this threshold.
+    Scores {
+        #[serde(flatten)]
+        clustering: Clustering,
+        threshold: f64,
+    },
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -187,12 +206,30 @@ pub fn score(ds: &Dataset, methods: &[Method], protocol: Protocol) -> Result<Rep
         let pos: Vec<&[u32]> = bins.iter().map(|b| b.pos.as_slice()).collect();
         let neg: Vec<&[u32]> = bins.iter().map(|b| b.neg.as_slice()).collect();
         let point = point_metrics(&pos, &neg);
+        let mut instances = m
+            .instances
+            .as_ref()
+            .map(|p| InstanceSource::Files { path: p.clone() });
+        if let (None, Some(c)) = (&m.instances, &m.clustering) {
+            let threshold = match c.rule {
+                ThresholdRule::Fixed(t) => Some(t),
+                ThresholdRule::AtFpr95 => point.threshold,
+            };
+            if let Some(t) = threshold {
+                objects = Some(objects_from_scores(ds, m, protocol, c, t)?);
+                instances = Some(InstanceSource::Scores {
+                    clustering: *c,
+                    threshold: t,
+                });
+            }
+        }
         results.push(MethodResult {
             name: m.name.clone(),
             path: m.root.clone(),
             point,
             range_ap,
             object: objects.as_ref().map(object_metrics),
+            instances,
             semantic: confusion.map(|c| c.metrics(&ds.labels.learning_classes)),
             scans_scored: scored,
         });
@@ -204,6 +241,62 @@ pub fn score(ds: &Dataset, methods: &[Method], protocol: Protocol) -> Result<Rep
         scans: ds.scans.len(),
         methods: results,
     })
+}
+
+/// Object counts of a method whose instances are clustered from its scores: per scored scan,
+/// the points with score above `threshold` (>= for the FPR@95 rule, > for a fixed one, as
+/// STU's script) within 2.5–50 m are clustered, then matched as instance files would be.
+fn objects_from_scores(
+    ds: &Dataset,
+    m: &Method,
+    protocol: Protocol,
+    c: &Clustering,
+    threshold: f64,
+) -> Result<ObjectCounts> {
+    let per_scan: Vec<ObjectCounts> = ds
+        .scans
+        .par_iter()
+        .map(|s| -> Result<ObjectCounts> {
+            let (points, labels) = read_labeled_scan(&s.scan, &s.labels)?;
+            let ranges: Vec<f32> = points.iter().map(stu_range).collect();
+            let in_range = |k: usize| ranges[k] >= MIN_RANGE_M && ranges[k] <= MAX_RANGE_M;
+            let evaluated = |k: usize| labels[k].semantic() != 0 && in_range(k);
+            let anomaly = |k: usize| labels[k].semantic() == ds.anomaly_label;
+            let n_anomaly = (0..points.len())
+                .filter(|&k| evaluated(k) && anomaly(k))
+                .count();
+            if protocol == Protocol::Stu && (n_anomaly as u64) < MIN_POINTS {
+                return Ok(ObjectCounts::default());
+            }
+            let scores = read_scores(&m.score_path(s)?, points.len())?;
+            let above = |k: usize| match c.rule {
+                ThresholdRule::Fixed(_) => scores[k] as f64 > threshold,
+                ThresholdRule::AtFpr95 => scores[k] as f64 >= threshold,
+            };
+            let members: Vec<usize> = (0..points.len())
+                .filter(|&k| in_range(k) && above(k))
+                .collect();
+            let xyz: Vec<[f32; 3]> = members
+                .iter()
+                .map(|&k| [points[k][0], points[k][1], points[k][2]])
+                .collect();
+            let mut instance = vec![0u32; points.len()];
+            for (&k, l) in members.iter().zip(cluster(&xyz, c.radius_m, c.min_points)) {
+                instance[k] = l;
+            }
+            let idx: Vec<usize> = (0..points.len()).filter(|&k| evaluated(k)).collect();
+            let ga: Vec<bool> = idx.iter().map(|&k| anomaly(k)).collect();
+            let gi: Vec<u32> = idx.iter().map(|&k| labels[k].instance() as u32).collect();
+            let pa: Vec<bool> = idx.iter().map(|&k| instance[k] != 0).collect();
+            let pi: Vec<u32> = idx.iter().map(|&k| instance[k]).collect();
+            Ok(match_scan(&ga, &gi, &pa, &pi, MIN_POINTS))
+        })
+        .collect::<Result<_>>()?;
+    let mut total = ObjectCounts::default();
+    for c in &per_scan {
+        total.merge(c);
+    }
+    Ok(total)
 }
 
 /// ‖xyz‖ in float32 as numpy computes it for the STU script.
@@ -265,9 +358,9 @@ fn score_scan(
             if scored {
                 let idx: Vec<usize> = (0..points.len()).filter(|&k| evaluated(k)).collect();
                 let ga: Vec<bool> = idx.iter().map(|&k| anomaly(&labels[k])).collect();
-                let gi: Vec<u16> = idx.iter().map(|&k| labels[k].instance()).collect();
+                let gi: Vec<u32> = idx.iter().map(|&k| labels[k].instance() as u32).collect();
                 let pa: Vec<bool> = idx.iter().map(|&k| pred[k].semantic() == 1).collect();
-                let pi: Vec<u16> = idx.iter().map(|&k| pred[k].instance()).collect();
+                let pi: Vec<u32> = idx.iter().map(|&k| pred[k].instance() as u32).collect();
                 objects = Some(match_scan(&ga, &gi, &pa, &pi, MIN_POINTS));
             } else {
                 objects = Some(ObjectCounts::default());

@@ -39,18 +39,18 @@ pub struct ObjectMetrics {
 /// ground truth anomaly flag and instance, predicted anomaly flag and instance.
 pub fn match_scan(
     gt_anomaly: &[bool],
-    gt_inst: &[u16],
+    gt_inst: &[u32],
     pred_anomaly: &[bool],
-    pred_inst: &[u16],
+    pred_inst: &[u32],
     min_points: u64,
 ) -> ObjectCounts {
     // Instance ids shifted by one so that instance 0 of an anomaly point is still an instance.
-    let mut gt_area: BTreeMap<u32, u64> = BTreeMap::new();
-    let mut pred_area: BTreeMap<u32, u64> = BTreeMap::new();
-    let mut inter: BTreeMap<(u32, u32), u64> = BTreeMap::new();
+    let mut gt_area: BTreeMap<u64, u64> = BTreeMap::new();
+    let mut pred_area: BTreeMap<u64, u64> = BTreeMap::new();
+    let mut inter: BTreeMap<(u64, u64), u64> = BTreeMap::new();
     for k in 0..gt_anomaly.len() {
-        let g = gt_anomaly[k].then(|| gt_inst[k] as u32 + 1);
-        let p = pred_anomaly[k].then(|| pred_inst[k] as u32 + 1);
+        let g = gt_anomaly[k].then(|| gt_inst[k] as u64 + 1);
+        let p = pred_anomaly[k].then(|| pred_inst[k] as u64 + 1);
         if let Some(g) = g {
             *gt_area.entry(g).or_default() += 1;
         }
@@ -62,8 +62,8 @@ pub fn match_scan(
         }
     }
     let mut c = ObjectCounts::default();
-    let mut gt_matched: BTreeMap<u32, bool> = gt_area.keys().map(|&k| (k, false)).collect();
-    let mut pred_matched: BTreeMap<u32, bool> = pred_area.keys().map(|&k| (k, false)).collect();
+    let mut gt_matched: BTreeMap<u64, bool> = gt_area.keys().map(|&k| (k, false)).collect();
+    let mut pred_matched: BTreeMap<u64, bool> = pred_area.keys().map(|&k| (k, false)).collect();
     for (&(g, p), &i) in &inter {
         let union = gt_area[&g] + pred_area[&p] - i;
         let iou = i as f64 / union as f64;
@@ -111,11 +111,11 @@ mod tests {
         // GT: instance 1 (6 points), instance 2 (3 points, too small to count as FN).
         // Prediction: one instance covering GT 1 plus 2 inliers (IoU 6/8), one stray of 5 points.
         let mut gt_a = vec![true; 9];
-        let mut gt_i = vec![1u16; 6];
+        let mut gt_i = vec![1u32; 6];
         gt_i.extend([2, 2, 2]);
         let mut pr_a = vec![true; 6];
         pr_a.extend([false; 3]);
-        let mut pr_i = vec![7u16; 6];
+        let mut pr_i = vec![7u32; 6];
         pr_i.extend([0; 3]);
         gt_a.extend([false; 7]);
         gt_i.extend([0; 7]);

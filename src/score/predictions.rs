@@ -1,4 +1,4 @@
-//! Reading a method's predictions: `sequences/<seq>/scores/<id>.{txt,bin}` (one score per
+//! Reading a method's predictions: `sequences/<seq>/scores/<id>.{txt,bin,npy}` (one score per
 //! point), optional `sequences/<seq>/predictions/<id>.label` (semantics) and STU-layout
 //! instance predictions `<dir>/<seq>/<id>.label`.
 
@@ -12,6 +12,8 @@ pub struct Method {
     pub name: String,
     pub root: PathBuf,
     pub instances: Option<PathBuf>,
+    /// Without instance files: cluster instances from the scores (`--instances-from-scores`).
+    pub clustering: Option<super::cluster::Clustering>,
     pub has_semantics: bool,
 }
 
@@ -34,6 +36,7 @@ impl Method {
             name,
             root: root.to_path_buf(),
             instances,
+            clustering: None,
             has_semantics,
         })
     }
@@ -44,14 +47,16 @@ impl Method {
         if txt.exists() {
             return Ok(txt);
         }
-        let bin = dir.join(format!("{}.bin", s.id));
-        if bin.exists() {
-            return Ok(bin);
+        for ext in ["bin", "npy"] {
+            let p = dir.join(format!("{}.{ext}", s.id));
+            if p.exists() {
+                return Ok(p);
+            }
         }
         Err(Error::invalid(
             &txt,
             format!(
-                "missing prediction: no scores for scan {} (.txt or .bin)",
+                "missing prediction: no scores for scan {} (.txt, .bin or .npy)",
                 s.key()
             ),
         ))
@@ -154,7 +159,13 @@ impl Method {
 /// per point, without parsing it: raw files by size, text files by counting lines. Anything
 /// unusual (blank lines, a count off) falls back to the full parse, which names the fault.
 pub fn check_score_count(path: &Path, points: usize) -> Result<()> {
-    if path.extension().and_then(|e| e.to_str()) == Some("bin") {
+    if path.extension().and_then(|e| e.to_str()) == Some("npy") {
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let npy = NpyScores::open(path, &bytes)?;
+        if npy.len == points {
+            return Ok(());
+        }
+    } else if path.extension().and_then(|e| e.to_str()) == Some("bin") {
         let size = std::fs::metadata(path)
             .map_err(|e| Error::io(path, e))?
             .len() as usize;
@@ -177,7 +188,9 @@ pub fn check_score_count(path: &Path, points: usize) -> Result<()> {
 /// Scores of one scan as float32 (as the STU script casts them), checked against the point count.
 pub fn read_scores(path: &Path, points: usize) -> Result<Vec<f32>> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let scores = if path.extension().and_then(|e| e.to_str()) == Some("bin") {
+    let scores = if path.extension().and_then(|e| e.to_str()) == Some("npy") {
+        NpyScores::open(path, &bytes)?.read(path)?
+    } else if path.extension().and_then(|e| e.to_str()) == Some("bin") {
         if bytes.len() % 4 != 0 {
             return Err(Error::invalid(
                 path,
@@ -242,4 +255,90 @@ pub fn read_scores(path: &Path, points: usize) -> Result<Vec<f32>> {
         ));
     }
     Ok(scores)
+}
+
+/// A `.npy` score file (`np.save`): a 1-D, C-order, little-endian float16, float32 or float64
+/// array, checked from its header before any data is read.
+struct NpyScores<'a> {
+    file: npyz::NpyFile<&'a [u8]>,
+    len: usize,
+    width: u64,
+}
+
+impl<'a> NpyScores<'a> {
+    fn open(path: &Path, bytes: &'a [u8]) -> Result<Self> {
+        let bad = |m: String| Error::invalid(path, m);
+        let mut data = bytes;
+        let header = npyz::NpyHeader::from_reader(&mut data)
+            .map_err(|e| bad(format!("not a readable .npy file: {e}")))?;
+        let file = npyz::NpyFile::with_header(header, data);
+        let shape = file.shape().to_vec();
+        if shape.len() != 1 {
+            return Err(bad(format!(
+                "scores must be a 1-D array, this one has shape {shape:?}"
+            )));
+        }
+        if file.order() == npyz::Order::Fortran {
+            return Err(bad("Fortran-ordered array: save scores in C order".into()));
+        }
+        let dtype = file.dtype();
+        let npyz::DType::Plain(t) = &dtype else {
+            return Err(bad(format!("dtype {} is not a float", dtype.descr())));
+        };
+        if t.type_char() != npyz::TypeChar::Float || ![2, 4, 8].contains(&t.size_field()) {
+            return Err(bad(format!(
+                "dtype {} is not float16, float32 or float64",
+                dtype.descr()
+            )));
+        }
+        if t.endianness() == npyz::Endianness::Big {
+            return Err(bad(format!(
+                "dtype {} is big-endian: save little-endian scores",
+                dtype.descr()
+            )));
+        }
+        let (len, width) = (shape[0], t.size_field());
+        // The header is not trusted for allocation: the data must be there.
+        if (data.len() as u64) < len.saturating_mul(width) {
+            return Err(bad(format!(
+                "truncated: the header announces {len} scores ({} bytes), the file holds {} bytes of data",
+                len.saturating_mul(width),
+                data.len()
+            )));
+        }
+        Ok(NpyScores {
+            file,
+            len: len as usize,
+            width,
+        })
+    }
+
+    /// The scores as float32 (float64 rounded once, as `.astype(np.float32)`), all finite.
+    fn read(self, path: &Path) -> Result<Vec<f32>> {
+        let bad = |e: std::io::Error| Error::invalid(path, format!("unreadable .npy data: {e}"));
+        let v: Vec<f32> = match self.width {
+            2 => self
+                .file
+                .into_vec::<half::f16>()
+                .map_err(bad)?
+                .into_iter()
+                .map(f32::from)
+                .collect(),
+            4 => self.file.into_vec::<f32>().map_err(bad)?,
+            _ => self
+                .file
+                .into_vec::<f64>()
+                .map_err(bad)?
+                .into_iter()
+                .map(|x| x as f32)
+                .collect(),
+        };
+        if let Some(i) = v.iter().position(|s| !s.is_finite()) {
+            return Err(Error::invalid(
+                path,
+                format!("score {i} is {} (scores must be finite)", v[i]),
+            ));
+        }
+        Ok(v)
+    }
 }
