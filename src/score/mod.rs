@@ -299,6 +299,26 @@ fn objects_from_scores(
     Ok(total)
 }
 
+const NOT_EVALUATED: u8 = u8::MAX;
+
+/// The `RANGE_BINS` index of a range, or `NOT_EVALUATED` outside [2.5, 50] m (and for NaN).
+#[inline]
+fn range_bin(r: f32) -> u8 {
+    if !(MIN_RANGE_M..=MAX_RANGE_M).contains(&r) {
+        NOT_EVALUATED
+    } else if r < 10.0 {
+        0
+    } else if r < 20.0 {
+        1
+    } else if r < 30.0 {
+        2
+    } else if r < 40.0 {
+        3
+    } else {
+        4
+    }
+}
+
 /// ‖xyz‖ in float32 as numpy computes it for the STU script.
 #[inline]
 pub fn stu_range(p: &Point) -> f32 {
@@ -313,21 +333,32 @@ fn score_scan(
     n_learning: usize,
 ) -> Result<Vec<Partial>> {
     let (points, labels) = read_labeled_scan(&s.scan, &s.labels)?;
-    // Evaluated points: labelled, 2.5 m <= range <= 50 m.
-    let ranges: Vec<f32> = points.iter().map(stu_range).collect();
-    let evaluated = |k: usize| {
-        labels[k].semantic() != 0 && ranges[k] >= MIN_RANGE_M && ranges[k] <= MAX_RANGE_M
-    };
     let anomaly = |l: &Label| l.semantic() == ds.anomaly_label;
-    let n_anomaly = (0..points.len())
-        .filter(|&k| evaluated(k) && anomaly(&labels[k]))
+    // Whether the scan is scored needs only the anomaly points' ranges.
+    let n_anomaly = points
+        .iter()
+        .zip(&labels)
+        .filter(|(p, l)| anomaly(l) && range_bin(stu_range(p)) != NOT_EVALUATED)
         .count() as u64;
     let scored = protocol == Protocol::AllScans || n_anomaly >= MIN_POINTS;
-    let bin_of = |r: f32| {
-        RANGE_BINS
+    // Evaluated points (labelled, 2.5 m <= range <= 50 m) by range bin; only a scored scan
+    // needs them.
+    let bin: Vec<u8> = if scored {
+        points
             .iter()
-            .position(|&(lo, hi)| r >= lo && (r < hi || (hi == MAX_RANGE_M && r <= hi)))
+            .zip(&labels)
+            .map(|(p, l)| {
+                if l.semantic() == 0 {
+                    NOT_EVALUATED
+                } else {
+                    range_bin(stu_range(p))
+                }
+            })
+            .collect()
+    } else {
+        Vec::new()
     };
+    let evaluated = |k: usize| bin[k] != NOT_EVALUATED;
 
     let mut out = Vec::with_capacity(methods.len());
     for m in methods {
@@ -342,14 +373,15 @@ fn score_scan(
         let mut objects = None;
         if scored {
             for k in 0..points.len() {
-                if !evaluated(k) {
+                let b = bin[k];
+                if b == NOT_EVALUATED {
                     continue;
                 }
-                let b = bin_of(ranges[k]).expect("evaluated ranges fall in a bin");
+                let pool = &mut bins[b as usize];
                 if anomaly(&labels[k]) {
-                    bins[b].pos.push(key(scores[k]));
+                    pool.pos.push(key(scores[k]));
                 } else {
-                    bins[b].neg.push(key(scores[k]));
+                    pool.neg.push(key(scores[k]));
                 }
             }
         }
@@ -388,4 +420,32 @@ fn score_scan(
         });
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn range_bin_is_the_range_bins_table() {
+        let by_table = |r: f32| {
+            RANGE_BINS
+                .iter()
+                .position(|&(lo, hi)| r >= lo && (r < hi || (hi == MAX_RANGE_M && r <= hi)))
+                .map_or(NOT_EVALUATED, |b| b as u8)
+        };
+        let mut rs = vec![f32::NAN, -1.0, 0.0, 2.4999, 50.0001, 1e9];
+        for &(lo, hi) in &RANGE_BINS {
+            for r in [lo, hi, (lo + hi) / 2.0] {
+                rs.extend([
+                    r,
+                    f32::from_bits(r.to_bits() - 1),
+                    f32::from_bits(r.to_bits() + 1),
+                ]);
+            }
+        }
+        for r in rs {
+            assert_eq!(range_bin(r), by_table(r), "range {r}");
+        }
+    }
 }
