@@ -249,6 +249,7 @@ fn a_killed_run_resumes_to_the_same_bytes() {
     let want = std::fs::read(whole.join("SHA256SUMS")).unwrap();
 
     // SIGKILL after k scans are done (k = 0 kills during start-up), resume, compare.
+    let mut interrupted = 0;
     for k in [0, 1, 6, 15] {
         let out = dir.path().join(format!("killed-{k}"));
         let mut a = args(&base, &modelnet, &out, "multi", "5");
@@ -260,6 +261,7 @@ fn a_killed_run_resumes_to_the_same_bytes() {
         }
         child.kill().unwrap(); // SIGKILL
         child.wait().unwrap();
+        interrupted += !out.join("SHA256SUMS").exists() as usize;
         let summary = run_ok(&a);
         assert!(summary.contains("24 scans"), "{summary}");
         assert_eq!(
@@ -274,4 +276,8 @@ fn a_killed_run_resumes_to_the_same_bytes() {
         );
         assert!(run_ok(&verify_args(&out)).contains(": ok:"));
     }
+    assert!(
+        interrupted >= 3,
+        "only {interrupted} of 4 kills interrupted the run"
+    );
 }

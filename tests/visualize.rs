@@ -176,6 +176,18 @@ fn bad_input_leaves_no_recording() {
     ]);
     assert!(e.contains("000000.txt") && e.contains("2 scores"), "{e}");
     assert!(!rrd.exists());
+    // A corrupt insertions.jsonl line is an error naming the file and line, not an object
+    // drawn at the origin.
+    let ins = out.join("insertions.jsonl");
+    let text = std::fs::read_to_string(&ins).unwrap();
+    let corrupt = text.replacen("\"objects\":[", "\"objects\":[{\"class\":1},", 1);
+    std::fs::write(&ins, corrupt).unwrap();
+    let e = run_err(&["visualize", "--dataset", s(&out), "--rrd", s(&rrd)]);
+    assert!(
+        e.contains("insertions.jsonl") && e.contains("line 1"),
+        "{e}"
+    );
+    assert!(!rrd.exists());
     assert_eq!(
         std::fs::read_dir(dir.path())
             .unwrap()
