@@ -17,6 +17,7 @@ pub mod modelnet;
 pub mod score;
 pub mod synth;
 pub mod verify;
+#[cfg(feature = "rerun")]
 pub mod viz;
 
 pub use error::{Error, Result};

@@ -1,4 +1,5 @@
 //! `lidar-ood visualize` / `generate --rrd`: recordings decoded with Rerun's own reader.
+#![cfg(feature = "rerun")]
 
 mod common;
 

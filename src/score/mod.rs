@@ -138,7 +138,7 @@ pub struct Report {
 
 /// What one scan contributes to one method.
 struct Partial {
-    bins: Vec<Pool>,
+    pools: PointPools,
     objects: Option<ObjectCounts>,
     confusion: Option<Confusion>,
     scored: bool,
@@ -163,24 +163,15 @@ pub fn score(ds: &Dataset, methods: &[Method], protocol: Protocol) -> Result<Rep
     for (k, m) in methods.iter().enumerate() {
         // Pool in scan order (object sums are then independent of scheduling), freeing each
         // scan's share as it is moved over: the scores exist once, 4 bytes a point.
-        let mut bins: Vec<Pool> = vec![Pool::default(); RANGE_BINS.len()];
+        let mut pools = PointPools::new();
         let mut objects = m.instances.as_ref().map(|_| ObjectCounts::default());
         let mut confusion = m.has_semantics.then(|| Confusion::new(n_learning));
         let mut scored = 0;
-        for (b, pool) in bins.iter_mut().enumerate() {
-            let (np, nn) = partials.iter().fold((0, 0), |(a, c), p| {
-                (a + p[k].bins[b].pos.len(), c + p[k].bins[b].neg.len())
-            });
-            pool.pos.reserve_exact(np);
-            pool.neg.reserve_exact(nn);
-        }
+        pools.reserve_for(partials.iter().map(|p| &p[k].pools));
         for p in partials.iter_mut() {
             let p = &mut p[k];
             scored += p.scored as usize;
-            for (dst, src) in bins.iter_mut().zip(std::mem::take(&mut p.bins)) {
-                dst.pos.extend_from_slice(&src.pos);
-                dst.neg.extend_from_slice(&src.neg);
-            }
+            pools.append(std::mem::take(&mut p.pools));
             if let (Some(o), Some(po)) = (objects.as_mut(), &p.objects) {
                 o.merge(po);
             }
@@ -188,24 +179,7 @@ pub fn score(ds: &Dataset, methods: &[Method], protocol: Protocol) -> Result<Rep
                 c.merge(pc);
             }
         }
-        // Each bin's sort and curve is independent: spread them over the threads.
-        let range_ap: Vec<RangeBin> = bins
-            .par_iter_mut()
-            .enumerate()
-            .map(|(b, pool)| {
-                rayon::join(|| sort_keys(&mut pool.pos), || sort_keys(&mut pool.neg));
-                let pm = point_metrics(&[&pool.pos], &[&pool.neg]);
-                RangeBin {
-                    range_m: [RANGE_BINS[b].0, RANGE_BINS[b].1],
-                    ap: pm.ap,
-                    positives: pm.positives,
-                    negatives: pm.negatives,
-                }
-            })
-            .collect();
-        let pos: Vec<&[u32]> = bins.iter().map(|b| b.pos.as_slice()).collect();
-        let neg: Vec<&[u32]> = bins.iter().map(|b| b.neg.as_slice()).collect();
-        let point = point_metrics(&pos, &neg);
+        let (point, range_ap) = pools.metrics();
         let mut instances = m
             .instances
             .as_ref()
@@ -258,16 +232,18 @@ fn objects_from_scores(
         .par_iter()
         .map(|s| -> Result<ObjectCounts> {
             let (points, labels) = read_labeled_scan(&s.scan, &s.labels)?;
-            let ranges: Vec<f32> = points.iter().map(stu_range).collect();
-            let in_range = |k: usize| ranges[k] >= MIN_RANGE_M && ranges[k] <= MAX_RANGE_M;
-            let evaluated = |k: usize| labels[k].semantic() != 0 && in_range(k);
-            let anomaly = |k: usize| labels[k].semantic() == ds.anomaly_label;
-            let n_anomaly = (0..points.len())
-                .filter(|&k| evaluated(k) && anomaly(k))
-                .count();
-            if protocol == Protocol::Stu && (n_anomaly as u64) < MIN_POINTS {
+            let Some(bin) = evaluated_bins(
+                points.len(),
+                |k| stu_range(&points[k]),
+                |k| labels[k].semantic(),
+                ds.anomaly_label,
+                protocol,
+            ) else {
                 return Ok(ObjectCounts::default());
-            }
+            };
+            let in_range = |k: usize| range_bin(stu_range(&points[k])) != NOT_EVALUATED;
+            let evaluated = |k: usize| bin[k] != NOT_EVALUATED;
+            let anomaly = |k: usize| labels[k].semantic() == ds.anomaly_label;
             let scores = read_scores(&m.score_path(s)?, points.len())?;
             let above = |k: usize| match c.rule {
                 ThresholdRule::Fixed(_) => scores[k] as f64 > threshold,
@@ -297,6 +273,116 @@ fn objects_from_scores(
         total.merge(c);
     }
     Ok(total)
+}
+
+/// The STU evaluation of one scan of `n` points: each point's `RANGE_BINS` index, or
+/// `NOT_EVALUATED` for an unlabelled point or one outside 2.5–50 m; None when the protocol skips
+/// the scan (fewer than 5 evaluated anomaly points under `stu`). Ranges are asked for only as
+/// needed (a skipped scan needs its anomaly points' alone).
+pub fn evaluated_bins(
+    n: usize,
+    range: impl Fn(usize) -> f32,
+    semantic: impl Fn(usize) -> u16,
+    anomaly_label: u16,
+    protocol: Protocol,
+) -> Option<Vec<u8>> {
+    let n_anomaly = (0..n)
+        .filter(|&k| semantic(k) == anomaly_label && range_bin(range(k)) != NOT_EVALUATED)
+        .count() as u64;
+    if protocol == Protocol::Stu && n_anomaly < MIN_POINTS {
+        return None;
+    }
+    Some(
+        (0..n)
+            .map(|k| {
+                if semantic(k) == 0 {
+                    NOT_EVALUATED
+                } else {
+                    range_bin(range(k))
+                }
+            })
+            .collect(),
+    )
+}
+
+/// The point-level pools of one method: the float32 score keys of the evaluated points by
+/// range bin, anomalies and the rest apart, 4 bytes a point. `score` and the Python
+/// `PointMetrics` both pool through it.
+#[derive(Debug, Clone)]
+pub struct PointPools {
+    bins: Vec<Pool>,
+}
+
+impl Default for PointPools {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl PointPools {
+    pub fn new() -> Self {
+        PointPools {
+            bins: vec![Pool::default(); RANGE_BINS.len()],
+        }
+    }
+
+    /// One scan's points, with their bins from [`evaluated_bins`] and their scores.
+    pub fn add(&mut self, bin: &[u8], anomaly: impl Fn(usize) -> bool, scores: &[f32]) {
+        for (k, (&b, &score)) in bin.iter().zip(scores).enumerate() {
+            if b == NOT_EVALUATED {
+                continue;
+            }
+            let pool = &mut self.bins[b as usize];
+            if anomaly(k) {
+                pool.pos.push(key(score));
+            } else {
+                pool.neg.push(key(score));
+            }
+        }
+    }
+
+    /// Room for the pools that will be appended, so the big vectors grow once.
+    fn reserve_for<'a>(&mut self, parts: impl Iterator<Item = &'a PointPools> + Clone) {
+        for (b, pool) in self.bins.iter_mut().enumerate() {
+            let (np, nn) = parts.clone().fold((0, 0), |(a, c), p| {
+                (a + p.bins[b].pos.len(), c + p.bins[b].neg.len())
+            });
+            pool.pos.reserve_exact(np);
+            pool.neg.reserve_exact(nn);
+        }
+    }
+
+    /// Move another's points in after these (the order of appends is the pooling order).
+    pub fn append(&mut self, other: PointPools) {
+        for (dst, src) in self.bins.iter_mut().zip(other.bins) {
+            dst.pos.extend_from_slice(&src.pos);
+            dst.neg.extend_from_slice(&src.neg);
+        }
+    }
+
+    /// The pooled metrics and the AP of each range bin. Sorts the pools in place (more points
+    /// may be added afterwards).
+    pub fn metrics(&mut self) -> (PointMetrics, Vec<RangeBin>) {
+        // Each bin's sort and curve is independent: spread them over the threads.
+        let range_ap: Vec<RangeBin> = self
+            .bins
+            .par_iter_mut()
+            .enumerate()
+            .map(|(b, pool)| {
+                rayon::join(|| sort_keys(&mut pool.pos), || sort_keys(&mut pool.neg));
+                let pm = point_metrics(&[&pool.pos], &[&pool.neg]);
+                RangeBin {
+                    range_m: [RANGE_BINS[b].0, RANGE_BINS[b].1],
+                    ap: pm.ap,
+                    positives: pm.positives,
+                    negatives: pm.negatives,
+                }
+            })
+            .collect();
+        let pos: Vec<&[u32]> = self.bins.iter().map(|b| b.pos.as_slice()).collect();
+        let neg: Vec<&[u32]> = self.bins.iter().map(|b| b.neg.as_slice()).collect();
+        (point_metrics(&pos, &neg), range_ap)
+    }
 }
 
 const NOT_EVALUATED: u8 = u8::MAX;
@@ -334,30 +420,15 @@ fn score_scan(
 ) -> Result<Vec<Partial>> {
     let (points, labels) = read_labeled_scan(&s.scan, &s.labels)?;
     let anomaly = |l: &Label| l.semantic() == ds.anomaly_label;
-    // Whether the scan is scored needs only the anomaly points' ranges.
-    let n_anomaly = points
-        .iter()
-        .zip(&labels)
-        .filter(|(p, l)| anomaly(l) && range_bin(stu_range(p)) != NOT_EVALUATED)
-        .count() as u64;
-    let scored = protocol == Protocol::AllScans || n_anomaly >= MIN_POINTS;
-    // Evaluated points (labelled, 2.5 m <= range <= 50 m) by range bin; only a scored scan
-    // needs them.
-    let bin: Vec<u8> = if scored {
-        points
-            .iter()
-            .zip(&labels)
-            .map(|(p, l)| {
-                if l.semantic() == 0 {
-                    NOT_EVALUATED
-                } else {
-                    range_bin(stu_range(p))
-                }
-            })
-            .collect()
-    } else {
-        Vec::new()
-    };
+    let bins = evaluated_bins(
+        points.len(),
+        |k| stu_range(&points[k]),
+        |k| labels[k].semantic(),
+        ds.anomaly_label,
+        protocol,
+    );
+    let scored = bins.is_some();
+    let bin = bins.unwrap_or_default();
     let evaluated = |k: usize| bin[k] != NOT_EVALUATED;
 
     let mut out = Vec::with_capacity(methods.len());
@@ -369,21 +440,10 @@ fn score_scan(
             check_score_count(&path, points.len())?;
             Vec::new()
         };
-        let mut bins: Vec<Pool> = vec![Pool::default(); RANGE_BINS.len()];
+        let mut pools = PointPools::new();
         let mut objects = None;
         if scored {
-            for k in 0..points.len() {
-                let b = bin[k];
-                if b == NOT_EVALUATED {
-                    continue;
-                }
-                let pool = &mut bins[b as usize];
-                if anomaly(&labels[k]) {
-                    pool.pos.push(key(scores[k]));
-                } else {
-                    pool.neg.push(key(scores[k]));
-                }
-            }
+            pools.add(&bin, |k| anomaly(&labels[k]), &scores);
         }
         if let Some(p) = m.instance_path(s) {
             let pred = read_labels_for(&p, "instance labels", &s.scan, points.len())?;
@@ -413,7 +473,7 @@ fn score_scan(
             None
         };
         out.push(Partial {
-            bins,
+            pools,
             objects,
             confusion,
             scored,
