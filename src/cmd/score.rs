@@ -2,9 +2,8 @@ use std::path::PathBuf;
 
 use lidar_ood::io::write_atomic_bytes;
 use lidar_ood::score::cluster::{Clustering, ThresholdRule};
-use lidar_ood::score::predictions::Method;
 use lidar_ood::score::table::{table, TableFormat};
-use lidar_ood::score::{score, Dataset, Protocol};
+use lidar_ood::score::{Protocol, ScoreRequest};
 
 /// Score methods' predictions on an OoD dataset (STU-compatible, §8).
 #[derive(clap::Args)]
@@ -53,34 +52,24 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> lidar_ood::Result<()> {
-    if args.instances.len() > args.predictions.len() {
-        return Err(lidar_ood::Error::usage(
-            "more --instances than --predictions",
-        ));
-    }
-    let labels = args.manifest.load()?.labels;
-    let ds = Dataset::open(&args.dataset, args.anomaly_label, labels)?;
-    let methods = args
-        .predictions
-        .iter()
-        .enumerate()
-        .map(|(k, p)| {
-            let mut m = Method::new(p, args.instances.get(k).cloned())?;
-            if args.instances_from_scores {
-                let rule = match (args.at_fpr95, args.threshold) {
-                    (true, _) => ThresholdRule::AtFpr95,
-                    (false, t) => ThresholdRule::Fixed(t.unwrap_or(0.5)),
-                };
-                m.clustering = Some(Clustering {
-                    rule,
-                    radius_m: args.cluster_radius,
-                    min_points: args.min_points,
-                });
-            }
-            Ok(m)
-        })
-        .collect::<lidar_ood::Result<Vec<_>>>()?;
-    let report = args.jobs.run(|| score(&ds, &methods, args.protocol))?;
+    let clustering = args.instances_from_scores.then(|| Clustering {
+        rule: match (args.at_fpr95, args.threshold) {
+            (true, _) => ThresholdRule::AtFpr95,
+            (false, t) => ThresholdRule::Fixed(t.unwrap_or(0.5)),
+        },
+        radius_m: args.cluster_radius,
+        min_points: args.min_points,
+    });
+    let request = ScoreRequest {
+        dataset: args.dataset.clone(),
+        predictions: args.predictions.clone(),
+        instances: args.instances.clone(),
+        clustering,
+        protocol: args.protocol,
+        anomaly_label: args.anomaly_label,
+        labels: args.manifest.load()?.labels,
+    };
+    let report = args.jobs.run(|| request.run())?;
     print!("{}", table(&report, args.format));
     if let Some(p) = &args.json {
         write_atomic_bytes(

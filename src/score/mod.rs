@@ -46,6 +46,19 @@ pub enum Protocol {
     AllScans,
 }
 
+impl std::str::FromStr for Protocol {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "stu" => Ok(Protocol::Stu),
+            "all-scans" => Ok(Protocol::AllScans),
+            _ => Err(Error::usage(format!(
+                "protocol {s:?}: expected \"stu\" or \"all-scans\""
+            ))),
+        }
+    }
+}
+
 /// The dataset side of scoring.
 pub struct Dataset {
     pub root: PathBuf,
@@ -134,6 +147,41 @@ pub struct Report {
     pub protocol: Protocol,
     pub scans: usize,
     pub methods: Vec<MethodResult>,
+}
+
+/// A whole `score` call: the dataset, each method's predictions (and instance folders, paired
+/// in order), how instances are made from scores for the others. The CLI and the Python
+/// package both score through it.
+pub struct ScoreRequest {
+    pub dataset: PathBuf,
+    pub predictions: Vec<PathBuf>,
+    pub instances: Vec<PathBuf>,
+    pub clustering: Option<Clustering>,
+    pub protocol: Protocol,
+    /// Overrides the dataset's (needed for a folder without `dataset.json`).
+    pub anomaly_label: Option<u16>,
+    /// The label table of a folder without `dataset.json`.
+    pub labels: LabelTable,
+}
+
+impl ScoreRequest {
+    pub fn run(&self) -> Result<Report> {
+        if self.instances.len() > self.predictions.len() {
+            return Err(Error::usage("more --instances than --predictions"));
+        }
+        let ds = Dataset::open(&self.dataset, self.anomaly_label, self.labels.clone())?;
+        let methods = self
+            .predictions
+            .iter()
+            .enumerate()
+            .map(|(k, p)| {
+                let mut m = Method::new(p, self.instances.get(k).cloned())?;
+                m.clustering = self.clustering;
+                Ok(m)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        score(&ds, &methods, self.protocol)
+    }
 }
 
 /// What one scan contributes to one method.
