@@ -17,6 +17,18 @@ pub const SHA256SUMS: &str = "SHA256SUMS";
 /// Where a run keeps its own state (identity, per-scan records) inside the output folder.
 pub const STATE_DIR: &str = ".lidar-ood";
 
+/// The JSON file at `p` as a `T`, None if there is no file; a file that does not fit is an
+/// error naming it (`what` says what it should have been).
+fn read_json_if_present<T: serde::de::DeserializeOwned>(p: &Path, what: &str) -> Result<Option<T>> {
+    if !p.exists() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
+    serde_json::from_str(&text)
+        .map(Some)
+        .map_err(|e| Error::invalid(p, format!("{what}: {e}")))
+}
+
 /// What a dataset is: everything its bytes depend on besides the input files. Recorded in
 /// `dataset.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -54,14 +66,7 @@ impl RunIdentity {
 
     /// The identity recorded in `out`, if the folder has one.
     pub fn read(out: &Path) -> Result<Option<RunIdentity>> {
-        let p = Self::path(out);
-        if !p.exists() {
-            return Ok(None);
-        }
-        let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
-        serde_json::from_str(&text)
-            .map(Some)
-            .map_err(|e| Error::invalid(&p, format!("corrupt run identity: {e}")))
+        read_json_if_present(&Self::path(out), "corrupt run identity")
     }
 
     pub fn to_json(&self) -> String {
@@ -127,14 +132,7 @@ impl DatasetJson {
 
     /// `dataset.json` of `dir`, or None when the folder has none (not a generated dataset).
     pub fn read_if_present(dir: &Path) -> Result<Option<DatasetJson>> {
-        let p = Self::path(dir);
-        if !p.exists() {
-            return Ok(None);
-        }
-        let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
-        serde_json::from_str(&text)
-            .map(Some)
-            .map_err(|e| Error::invalid(&p, format!("not a lidar-ood dataset.json: {e}")))
+        read_json_if_present(&Self::path(dir), "not a lidar-ood dataset.json")
     }
 
     pub fn read(dir: &Path) -> Result<DatasetJson> {

@@ -89,18 +89,20 @@ impl Projection {
     }
 }
 
+/// SemanticKITTI's range image, for the unit tests of the stages.
+#[cfg(test)]
+pub(crate) fn kitti() -> Projection {
+    Projection::new(&Sensor {
+        beams: 64,
+        fov_up_deg: 3.0,
+        fov_down_deg: -25.0,
+        width: 2048,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn kitti() -> Projection {
-        Projection::new(&Sensor {
-            beams: 64,
-            fov_up_deg: 3.0,
-            fov_down_deg: -25.0,
-            width: 2048,
-        })
-    }
 
     #[test]
     fn protocol_formula_at_known_directions() {

@@ -87,17 +87,7 @@ pub fn sample_surface(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::generate::project::Projection;
-    use crate::manifest::Sensor;
-
-    fn kitti() -> Projection {
-        Projection::new(&Sensor {
-            beams: 64,
-            fov_up_deg: 3.0,
-            fov_down_deg: -25.0,
-            width: 2048,
-        })
-    }
+    use crate::generate::project::{kitti, Projection};
 
     /// The cells the samples of `placed` / `tris` fall in.
     fn sampled_cells(
