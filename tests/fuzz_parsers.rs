@@ -1,5 +1,5 @@
 //! Property tests of every reader of untrusted input (OFF and OBJ meshes, scans, labels,
-//! prediction scores), seeded with the real files in ../shared/data/real: whatever the bytes,
+//! prediction scores as text, float32 and .npy), seeded with the real files in ../shared/data/real: whatever the bytes,
 //! a reader returns a value or an error naming the file; it never panics and never allocates
 //! what a header merely announces.
 
@@ -145,6 +145,59 @@ fn announced_counts_are_not_allocated() {
     let e = lidar_ood::mesh::parse_off(b"OFF18446744073709551615 18446744073709551615 0\n")
         .unwrap_err();
     assert!(e.contains("more than a"), "{e}");
+}
+
+/// The scores as `np.save` writes a float32 array (format 1.0).
+fn npy_f32(v: &[f32]) -> Vec<u8> {
+    let dict = format!(
+        "{{'descr': '<f4', 'fortran_order': False, 'shape': ({},), }}",
+        v.len()
+    );
+    let pad = (64 - (10 + dict.len() + 1) % 64) % 64;
+    let header = format!("{dict}{}\n", " ".repeat(pad));
+    let mut out = b"\x93NUMPY\x01\x00".to_vec();
+    out.extend((header.len() as u16).to_le_bytes());
+    out.extend(header.as_bytes());
+    out.extend(v.iter().flat_map(|x| x.to_le_bytes()));
+    out
+}
+
+#[test]
+fn npy_score_reader_survives_mutated_arrays() {
+    let Some(real) = real_data() else { return };
+    let scan = std::fs::read(real.join("semantickitti/sequences/00/velodyne/000000.bin")).unwrap();
+    // The real intensities of 3000 points as float32 scores, saved as .npy.
+    let scores: Vec<f32> = scan[..16 * 3000]
+        .chunks_exact(16)
+        .map(|p| f32::from_le_bytes(p[12..16].try_into().unwrap()))
+        .collect();
+    let seed = npy_f32(&scores);
+    let dir = tempfile::tempdir().unwrap();
+    runner(256)
+        .run(&mutations(), |ms| {
+            let p = as_file(dir.path(), "s.npy", &apply(&seed, &ms));
+            let r = lidar_ood::score::predictions::read_scores(&p, 3000);
+            if let Ok(v) = &r {
+                prop_assert_eq!(v.len(), 3000);
+                prop_assert!(v.iter().all(|x| x.is_finite()));
+            }
+            prop_assert!(names_file(r, &p));
+            prop_assert!(names_file(
+                lidar_ood::score::predictions::check_score_count(&p, 3000),
+                &p
+            ));
+            Ok(())
+        })
+        .unwrap();
+    // A header announcing far more data than the file holds is refused before any allocation.
+    let mut huge = seed.clone();
+    let at = huge.windows(7).position(|w| w == b"(3000,)").unwrap();
+    huge.splice(at..at + 7, b"(999999999999,)".iter().copied());
+    let p = as_file(dir.path(), "huge.npy", &huge);
+    let e = lidar_ood::score::predictions::read_scores(&p, 3000)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("truncated"), "{e}");
 }
 
 #[test]
