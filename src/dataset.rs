@@ -278,6 +278,18 @@ pub enum Rejection {
 }
 
 impl Rejection {
+    /// Every reason, in declaration order.
+    pub const ALL: [Rejection; 8] = [
+        Rejection::NoAllowedSurface,
+        Rejection::OutsideRadius,
+        Rejection::TooFewSupportPoints,
+        Rejection::TooSteep,
+        Rejection::Collision,
+        Rejection::OverlapsObject,
+        Rejection::TooFewVisiblePoints,
+        Rejection::OccludesObject,
+    ];
+
     pub fn as_str(self) -> &'static str {
         match self {
             Rejection::NoAllowedSurface => "no-allowed-surface",
@@ -304,17 +316,7 @@ mod record_tests {
 
     #[test]
     fn reasons_serialise_as_their_names() {
-        use Rejection::*;
-        for r in [
-            NoAllowedSurface,
-            OutsideRadius,
-            TooFewSupportPoints,
-            TooSteep,
-            Collision,
-            OverlapsObject,
-            TooFewVisiblePoints,
-            OccludesObject,
-        ] {
+        for r in Rejection::ALL {
             let json = serde_json::to_string(&r).unwrap();
             assert_eq!(json, format!("\"{}\"", r.as_str()));
             assert_eq!(serde_json::from_str::<Rejection>(&json).unwrap(), r);

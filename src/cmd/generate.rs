@@ -68,14 +68,7 @@ pub fn run(args: Args) -> lidar_ood::Result<()> {
     opts.on_scan = Some(Box::new(move || b.inc(1)));
     let summary = args.jobs.run(|| generate::run(&opts))?;
     bar.finish_and_clear();
-    if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&summary).expect("serialises")
-        );
-    } else {
-        println!("{summary}");
-    }
+    crate::cmd::show(&summary, args.json);
     if let Some(rrd) = args.rrd {
         if !summary.finalized {
             println!("not recording: the dataset is not finalized until every shard is done");

@@ -19,13 +19,6 @@ pub struct Args {
 pub fn run(args: Args) -> lidar_ood::Result<()> {
     let manifest = Manifest::load(&args.manifest)?;
     let summary = inspect(&args.path, &manifest.labels)?;
-    if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&summary).expect("summary serialises")
-        );
-    } else {
-        print!("{summary}");
-    }
+    crate::cmd::show(&summary, args.json);
     Ok(())
 }

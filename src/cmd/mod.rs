@@ -7,6 +7,23 @@ pub mod score;
 pub mod verify;
 pub mod visualize;
 
+/// A command's result: its `Display` for people, or pretty JSON with `--json`.
+pub fn show<T: serde::Serialize + std::fmt::Display>(value: &T, json: bool) {
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(value).expect("serialises")
+        );
+        return;
+    }
+    let text = value.to_string();
+    if text.ends_with('\n') {
+        print!("{text}");
+    } else {
+        println!("{text}");
+    }
+}
+
 /// `--jobs`, for every command that works in parallel.
 #[derive(clap::Args)]
 pub struct Jobs {

@@ -34,14 +34,7 @@ pub fn run(args: Args) -> lidar_ood::Result<()> {
             sample: args.sample,
         })
     })?;
-    if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&report).expect("serialises")
-        );
-    } else {
-        println!("{report}");
-    }
+    crate::cmd::show(&report, args.json);
     if report.ok() {
         Ok(())
     } else {
