@@ -15,6 +15,7 @@ pub mod math;
 pub mod mesh;
 pub mod modelnet;
 pub mod score;
+pub mod stats;
 pub mod synth;
 pub mod verify;
 #[cfg(feature = "rerun")]

@@ -18,6 +18,7 @@ enum Command {
     Demo(cmd::demo::Args),
     Visualize(cmd::visualize::Args),
     Verify(cmd::verify::Args),
+    Stats(cmd::stats::Args),
 }
 
 fn main() {
@@ -29,6 +30,7 @@ fn main() {
         Command::Demo(a) => cmd::demo::run(a),
         Command::Visualize(a) => cmd::visualize::run(a),
         Command::Verify(a) => cmd::verify::run(a),
+        Command::Stats(a) => cmd::stats::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e}");

@@ -38,6 +38,29 @@ pub fn gaussian(rng: &mut impl Rng, sigma: f64) -> f64 {
     sigma * (-2.0 * libm::log(u1)).sqrt() * libm::cos(std::f64::consts::TAU * u2)
 }
 
+/// Matplotlib's plasma colormap (9 stops, linear in between), t in [0, 1].
+pub fn plasma(t: f64) -> [u8; 3] {
+    const STOPS: [[f64; 3]; 9] = [
+        [13.0, 8.0, 135.0],
+        [75.0, 3.0, 161.0],
+        [125.0, 3.0, 168.0],
+        [168.0, 34.0, 150.0],
+        [203.0, 70.0, 121.0],
+        [229.0, 107.0, 93.0],
+        [248.0, 148.0, 65.0],
+        [253.0, 195.0, 40.0],
+        [240.0, 249.0, 33.0],
+    ];
+    let t = if t.is_finite() {
+        t.clamp(0.0, 1.0)
+    } else {
+        0.0
+    } * 8.0;
+    let (k, f) = ((t.floor() as usize).min(7), t - (t.floor()).min(7.0));
+    let c = |i: usize| STOPS[k][i] + (STOPS[k + 1][i] - STOPS[k][i]) * f;
+    [c(0) as u8, c(1) as u8, c(2) as u8]
+}
+
 #[cfg(test)]
 mod tests {
     use rand::SeedableRng;
@@ -59,5 +82,13 @@ mod tests {
             assert!((super::atan2(x, 0.3) - x.atan2(0.3)).abs() < 1e-15);
             assert!((super::sin_cos(x).0 - x.sin()).abs() < 1e-15);
         }
+    }
+
+    #[test]
+    fn plasma_ends_and_monotone_red() {
+        assert_eq!(super::plasma(0.0), [13, 8, 135]);
+        assert_eq!(super::plasma(1.0), [240, 249, 33]);
+        assert_eq!(super::plasma(f64::NAN), [13, 8, 135]);
+        assert!(super::plasma(0.5)[0] > super::plasma(0.25)[0]);
     }
 }

@@ -147,7 +147,7 @@ impl Recorder {
                 });
             let span = if hi > lo { hi - lo } else { 1.0 };
             let colors = scores.iter().map(|&s| {
-                let [r, g, b] = plasma(((s - lo) / span) as f64);
+                let [r, g, b] = crate::math::plasma(((s - lo) / span) as f64);
                 rerun::Color::from_rgb(r, g, b)
             });
             rec.log(
@@ -280,29 +280,6 @@ impl Recorder {
     }
 }
 
-/// Matplotlib's plasma colormap (9 stops, linear in between), t in [0, 1].
-pub fn plasma(t: f64) -> [u8; 3] {
-    const STOPS: [[f64; 3]; 9] = [
-        [13.0, 8.0, 135.0],
-        [75.0, 3.0, 161.0],
-        [125.0, 3.0, 168.0],
-        [168.0, 34.0, 150.0],
-        [203.0, 70.0, 121.0],
-        [229.0, 107.0, 93.0],
-        [248.0, 148.0, 65.0],
-        [253.0, 195.0, 40.0],
-        [240.0, 249.0, 33.0],
-    ];
-    let t = if t.is_finite() {
-        t.clamp(0.0, 1.0)
-    } else {
-        0.0
-    } * 8.0;
-    let (k, f) = ((t.floor() as usize).min(7), t - (t.floor()).min(7.0));
-    let c = |i: usize| STOPS[k][i] + (STOPS[k + 1][i] - STOPS[k][i]) * f;
-    [c(0) as u8, c(1) as u8, c(2) as u8]
-}
-
 /// What to record from a dataset folder.
 pub struct RecordOptions<'a> {
     pub dataset: &'a Path,
@@ -404,15 +381,4 @@ pub fn record(o: &RecordOptions) -> Result<usize> {
     }
     recorder.finish()?;
     Ok(scans.len())
-}
-
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn plasma_ends_and_monotone_red() {
-        assert_eq!(super::plasma(0.0), [13, 8, 135]);
-        assert_eq!(super::plasma(1.0), [240, 249, 33]);
-        assert_eq!(super::plasma(f64::NAN), [13, 8, 135]);
-        assert!(super::plasma(0.5)[0] > super::plasma(0.25)[0]);
-    }
 }

@@ -17,7 +17,8 @@ fn demo_outputs_pass_the_generator_and_scorer_checks() {
         "SemanticKITTI-OoD multi",
         "random",
         "height",
-        "objects/scan",
+        "objects per scan",
+        "figures (single against multi)",
         "AUROC",
         "Rerun recording",
     ] {
@@ -38,6 +39,15 @@ fn demo_outputs_pass_the_generator_and_scorer_checks() {
     }
     assert!(placed >= 3, "{placed} objects in the demo");
     assert!(out.join("demo.rrd").metadata().unwrap().len() > 1000);
+    for f in [
+        "anomaly-density",
+        "points-per-object",
+        "object-distance",
+        "range-image",
+    ] {
+        let p = out.join("figures").join(format!("{f}.png"));
+        assert!(p.metadata().unwrap().len() > 5000, "{}", p.display());
+    }
 }
 
 #[test]

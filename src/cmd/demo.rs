@@ -46,7 +46,6 @@ pub fn run(args: Args) -> lidar_ood::Result<()> {
         let s = generate::run(&opts)?;
         println!("\n== SemanticKITTI-OoD {split}: {} scans, {} objects ({:.2} per scan), {} failed, median {} points/object",
             s.scans, s.objects, s.objects as f64 / s.scans as f64, s.failures, s.median_points_per_object.unwrap_or(0));
-        print!("{}", crate::cmd::stats_table(&out)?);
         let mut methods = Vec::new();
         for b in [Baseline::Random, Baseline::HeightAboveGround] {
             let dir = args.out.join("predictions").join(split).join(b.name());
@@ -60,6 +59,17 @@ pub fn run(args: Args) -> lidar_ood::Result<()> {
             lidar_ood::score::table::table(&report, lidar_ood::score::table::TableFormat::Text)
         );
     }
+    // What the two splits hold, side by side, and their figures.
+    let report = lidar_ood::stats::StatsReport {
+        datasets: vec![
+            lidar_ood::stats::compute(&args.out.join("semantickitti-ood-single"))?,
+            lidar_ood::stats::compute(&args.out.join("semantickitti-ood-multi"))?,
+        ],
+    };
+    print!("\n{report}");
+    let figures = args.out.join("figures");
+    lidar_ood::stats::figures::write_figures(&report.datasets, &figures)?;
+    println!("figures (single against multi): {}", figures.display());
     // A recording of some scans of the multi split, with the geometric baseline's scores.
     let rrd = args.out.join("demo.rrd");
     let n = lidar_ood::viz::record(&lidar_ood::viz::RecordOptions {

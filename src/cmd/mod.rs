@@ -4,6 +4,7 @@ pub mod demo;
 pub mod generate;
 pub mod inspect;
 pub mod score;
+pub mod stats;
 pub mod verify;
 pub mod visualize;
 
@@ -55,23 +56,4 @@ impl DatasetManifest {
     pub fn load(&self) -> lidar_ood::Result<lidar_ood::manifest::Manifest> {
         lidar_ood::manifest::Manifest::load(self.manifest.as_deref().unwrap_or("semantickitti-ood"))
     }
-}
-
-/// The paper's Table 5 for a generated dataset: objects per class, total, objects per scan.
-pub fn stats_table(dataset: &std::path::Path) -> lidar_ood::Result<String> {
-    let st = lidar_ood::dataset::DatasetJson::read(dataset)?.statistics;
-    let mut s = String::new();
-    let cells: Vec<String> = st
-        .objects_per_class
-        .iter()
-        .map(|(k, n)| format!("{k} {n}"))
-        .collect();
-    for row in cells.chunks(8) {
-        s += &format!("  {}\n", row.join(" | "));
-    }
-    s += &format!(
-        "  total {} objects in {} scans ({} with objects), {:.3} objects/scan\n",
-        st.objects, st.scans, st.scans_with_objects, st.objects_per_scan
-    );
-    Ok(s)
 }
