@@ -443,6 +443,7 @@ impl Recorder {
                     rerun::Angle::from_radians(o.pose.yaw as f32),
                 )])
                 .with_colors([rerun::Color::from_rgb(r, g, b)])
+                .with_class_ids([self.anomaly_label])
                 .with_labels([format!("{} ({} points)", rc.class, rc.points)]),
             )
             .map_err(e)?;
