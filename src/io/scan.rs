@@ -57,6 +57,15 @@ fn read_pod_into<T: bytemuck::Pod>(
     Ok(Ok(()))
 }
 
+/// A raw little-endian float32 file into `out` (reused from call to call); `Err(size)` when
+/// the size is not a multiple of 4 bytes.
+pub fn read_f32_file_into(
+    path: &Path,
+    out: &mut Vec<f32>,
+) -> Result<std::result::Result<(), usize>> {
+    read_pod_into(path, out)
+}
+
 fn read_records<const N: usize>(path: &Path, what: &str) -> Result<Vec<[f32; N]>>
 where
     [f32; N]: bytemuck::Pod,

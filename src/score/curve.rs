@@ -46,9 +46,41 @@ pub struct PointMetrics {
     pub negatives: u64,
 }
 
-/// Sort keys ascending, i.e. scores descending.
+/// Sort keys ascending, i.e. scores descending. One counting pass on the top 16 bits scatters
+/// the keys into 65 536 buckets, each then sorted on its own while it is in cache: on pools of
+/// float scores this takes about two thirds of the time of radsort's four-pass LSD radix sort
+/// over the whole slice (BENCHMARKS.md), with the same scratch buffer. A pool whose scores fall
+/// into few buckets (quantised scores) just sorts those with radsort.
 pub fn sort_keys(v: &mut [u32]) {
-    radsort::sort(v);
+    const BUCKETS: usize = 1 << 16;
+    if v.len() < 4 * BUCKETS {
+        radsort::sort(v);
+        return;
+    }
+    let mut start = vec![0usize; BUCKETS + 1];
+    for &k in v.iter() {
+        start[(k >> 16) as usize + 1] += 1;
+    }
+    for b in 0..BUCKETS {
+        start[b + 1] += start[b];
+    }
+    let mut next = start.clone();
+    let mut scattered = vec![0u32; v.len()];
+    for &k in v.iter() {
+        let b = (k >> 16) as usize;
+        scattered[next[b]] = k;
+        next[b] += 1;
+    }
+    for b in 0..BUCKETS {
+        let (lo, hi) = (start[b], start[b + 1]);
+        let bucket = &mut scattered[lo..hi];
+        if bucket.len() > 256 {
+            radsort::sort(bucket);
+        } else {
+            bucket.sort_unstable();
+        }
+        v[lo..hi].copy_from_slice(bucket);
+    }
 }
 
 /// Neumaier-compensated sum, so the result does not depend on how many terms there are.
@@ -76,43 +108,63 @@ impl Sum {
 /// (fps, tps, threshold) at every distinct threshold, descending: sklearn's `_binary_clf_curve`.
 /// `pos` and `neg` are lists of runs, each sorted descending (the range bins), merged on the fly
 /// so the pooled scores never need a second copy.
-pub fn clf_curve(pos: &[&[u32]], neg: &[&[u32]], mut emit: impl FnMut(u64, u64, u32)) {
-    let mut pi = vec![0usize; pos.len()];
-    let mut ni = vec![0usize; neg.len()];
+/// `emit` also gets how many keys of each run (the positive runs, then the negative ones) are
+/// at or above the threshold, so per-run curves come out of the same pass.
+pub fn clf_curve(pos: &[&[u32]], neg: &[&[u32]], mut emit: impl FnMut(u64, u64, u32, &[usize])) {
+    // Every run's head, cached: u32::MAX marks an exhausted run (it is the key of a NaN,
+    // and scores are finite).
+    let runs: Vec<(&[u32], bool)> = pos
+        .iter()
+        .map(|r| (*r, true))
+        .chain(neg.iter().map(|r| (*r, false)))
+        .collect();
+    let mut at = vec![0usize; runs.len()];
+    let mut head: Vec<u32> = runs
+        .iter()
+        .map(|(r, _)| r.first().copied().unwrap_or(u32::MAX))
+        .collect();
     let (mut tp, mut fp) = (0u64, 0u64);
     loop {
         // The largest score (smallest key) at the head of any run is the next threshold.
-        let mut t = u32::MAX;
-        let mut any = false;
-        for (run, &i) in pos.iter().zip(&pi).chain(neg.iter().zip(&ni)) {
-            if let Some(&v) = run.get(i) {
-                t = t.min(v);
-                any = true;
-            }
-        }
-        if !any {
+        let t = head.iter().copied().fold(u32::MAX, u32::min);
+        if t == u32::MAX {
             break;
         }
-        for (run, i) in pos.iter().zip(pi.iter_mut()) {
-            let start = *i;
-            while *i < run.len() && run[*i] == t {
-                *i += 1;
+        for (k, (run, positive)) in runs.iter().enumerate() {
+            if head[k] != t {
+                continue;
             }
-            tp += (*i - start) as u64;
-        }
-        for (run, i) in neg.iter().zip(ni.iter_mut()) {
-            let start = *i;
-            while *i < run.len() && run[*i] == t {
-                *i += 1;
+            let start = at[k];
+            let mut i = start + 1;
+            while i < run.len() && run[i] == t {
+                i += 1;
             }
-            fp += (*i - start) as u64;
+            at[k] = i;
+            head[k] = run.get(i).copied().unwrap_or(u32::MAX);
+            if *positive {
+                tp += (i - start) as u64;
+            } else {
+                fp += (i - start) as u64;
+            }
         }
-        emit(fp, tp, t);
+        emit(fp, tp, t, &at);
     }
 }
 
 /// AUROC, FPR@95 (first ROC point with TPR > 0.95), its threshold, and AP.
 pub fn point_metrics(pos: &[&[u32]], neg: &[&[u32]]) -> PointMetrics {
+    point_metrics_by_run(pos, neg, false).0
+}
+
+/// [`point_metrics`] of the pooled runs and, with `per_run` (paired runs: `pos[k]` and `neg[k]`
+/// are one range bin), the AP of each pair, from the same pass over the thresholds. A pair's
+/// AP adds the same terms in the same order as [`point_metrics`] of the pair alone, so it is
+/// the same number to the bit.
+pub fn point_metrics_by_run(
+    pos: &[&[u32]],
+    neg: &[&[u32]],
+    per_run: bool,
+) -> (PointMetrics, Vec<Option<f64>>) {
     let np = pos.iter().map(|r| r.len() as u64).sum::<u64>();
     let nn = neg.iter().map(|r| r.len() as u64).sum::<u64>();
     let mut m = PointMetrics {
@@ -123,8 +175,14 @@ pub fn point_metrics(pos: &[&[u32]], neg: &[&[u32]]) -> PointMetrics {
         positives: np,
         negatives: nn,
     };
+    let runs = if per_run {
+        assert_eq!(pos.len(), neg.len(), "per-run metrics need paired runs");
+        pos.len()
+    } else {
+        0
+    };
     if np == 0 {
-        return m;
+        return (m, vec![None; runs]);
     }
     // One pass over the distinct thresholds, in constant memory:
     // AP = Σ (R_k − R_{k−1}) P_k over all of them, and the ROC with sklearn's
@@ -132,6 +190,8 @@ pub fn point_metrics(pos: &[&[u32]], neg: &[&[u32]]) -> PointMetrics {
     // it), decided on a sliding window of three raw points.
     let mut ap = Sum::default();
     let mut prev_tp = 0u64;
+    let mut run_ap: Vec<Sum> = (0..runs).map(|_| Sum::default()).collect();
+    let mut run_prev_tp = vec![0usize; runs];
     let mut roc = Roc {
         np,
         nn,
@@ -140,10 +200,20 @@ pub fn point_metrics(pos: &[&[u32]], neg: &[&[u32]]) -> PointMetrics {
         fpr95: None,
     };
     let mut window: [Option<(u64, u64, u32)>; 2] = [None, None];
-    clf_curve(pos, neg, |fp, tp, t| {
+    clf_curve(pos, neg, |fp, tp, t, at| {
         if tp > prev_tp {
             ap.add((tp - prev_tp) as f64 / np as f64 * (tp as f64 / (tp + fp) as f64));
             prev_tp = tp;
+            for k in 0..runs {
+                let (rtp, rfp) = (at[k], at[runs + k]);
+                if rtp > run_prev_tp[k] {
+                    let rnp = pos[k].len() as f64;
+                    run_ap[k].add(
+                        (rtp - run_prev_tp[k]) as f64 / rnp * (rtp as f64 / (rtp + rfp) as f64),
+                    );
+                    run_prev_tp[k] = rtp;
+                }
+            }
         }
         let q = (fp, tp, t);
         match window {
@@ -154,8 +224,11 @@ pub fn point_metrics(pos: &[&[u32]], neg: &[&[u32]]) -> PointMetrics {
         window = [window[1], Some(q)];
     });
     m.ap = Some(100.0 * ap.value());
+    let run_ap: Vec<Option<f64>> = (0..runs)
+        .map(|k| (!pos[k].is_empty()).then(|| 100.0 * run_ap[k].value()))
+        .collect();
     if nn == 0 {
-        return m; // sklearn: FPR undefined without negatives
+        return (m, run_ap); // sklearn: FPR undefined without negatives
     }
     if let [Some(_), Some(last)] = window {
         roc.keep(last); // the last point is always kept (a lone point was kept as the first)
@@ -165,7 +238,7 @@ pub fn point_metrics(pos: &[&[u32]], neg: &[&[u32]]) -> PointMetrics {
         m.fpr95 = Some(100.0 * f);
         m.threshold = Some(score_of(t) as f64);
     }
-    m
+    (m, run_ap)
 }
 
 fn second_difference(a: (u64, u64, u32), b: (u64, u64, u32), c: (u64, u64, u32)) -> bool {
@@ -266,5 +339,73 @@ mod tests {
         let a = metrics(&[0.0, -0.0, 1.0], &[1, 0, 1]);
         let b = metrics(&[0.0, 0.0, 1.0], &[1, 0, 1]);
         assert_eq!(a, b);
+    }
+
+    #[test]
+    fn bucket_sort_sorts_like_the_standard_sort() {
+        // Spread, clustered and all-equal keys, above and below the bucketing threshold.
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let cases: Vec<Vec<u32>> = vec![
+            (0..300_000)
+                .map(|_| key((next() >> 40) as f32 / 16_777_216.0))
+                .collect(),
+            (0..300_000)
+                .map(|_| key(((next() >> 60) as f32) / 4.0))
+                .collect(),
+            vec![key(0.5); 270_000],
+            (0..1000).map(|_| next() as u32).collect(),
+            (0..400_000).map(|_| next() as u32).collect(),
+        ];
+        for mut v in cases {
+            let mut want = v.clone();
+            want.sort_unstable();
+            sort_keys(&mut v);
+            assert_eq!(v, want);
+        }
+    }
+
+    #[test]
+    fn per_run_ap_is_the_pair_alone_to_the_bit() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        // Three bins with ties (scores on a 1/64 grid), one without positives.
+        let mut pos: Vec<Vec<u32>> = Vec::new();
+        let mut neg: Vec<Vec<u32>> = Vec::new();
+        for (np, nn) in [(40, 900), (0, 300), (25, 0), (70, 2000)] {
+            let mut draw = |n: usize, bias: u64| -> Vec<u32> {
+                let mut v: Vec<u32> = (0..n)
+                    .map(|_| key(((next() % 64 + bias) as f32 / 64.0).min(1.0)))
+                    .collect();
+                sort_keys(&mut v);
+                v
+            };
+            pos.push(draw(np, 16));
+            neg.push(draw(nn, 0));
+        }
+        let p: Vec<&[u32]> = pos.iter().map(Vec::as_slice).collect();
+        let n: Vec<&[u32]> = neg.iter().map(Vec::as_slice).collect();
+        let (pooled, per_run) = point_metrics_by_run(&p, &n, true);
+        assert_eq!(pooled, point_metrics(&p, &n));
+        for k in 0..p.len() {
+            let alone = point_metrics(&p[k..k + 1], &n[k..k + 1]).ap;
+            assert_eq!(
+                per_run[k].map(f64::to_bits),
+                alone.map(f64::to_bits),
+                "run {k}"
+            );
+        }
+        assert_eq!(per_run[1], None);
+        assert!(per_run[2].is_some());
     }
 }

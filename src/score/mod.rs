@@ -14,15 +14,15 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::io::{read_labeled_scan, read_labels_for, Label, Point};
+use crate::io::{read_labeled_scan, read_labeled_scan_into, read_labels_for, Label, Point};
 use crate::layout::{list_scans, ScanRef};
 use crate::manifest::{BaseLayout, LabelTable};
 
 use cluster::{cluster, Clustering, ThresholdRule};
-use curve::{key, point_metrics, sort_keys, PointMetrics, Pool};
+use curve::{key, point_metrics_by_run, sort_keys, PointMetrics, Pool};
 use miou::{Confusion, SemanticMetrics};
 use object::{match_scan, object_metrics, ObjectCounts, ObjectMetrics};
-use predictions::{check_score_count, read_scores, Method};
+use predictions::{check_score_count, read_scores, read_scores_into, Method};
 
 pub const MIN_RANGE_M: f32 = 2.5;
 pub const MAX_RANGE_M: f32 = 50.0;
@@ -204,7 +204,9 @@ pub fn score(ds: &Dataset, methods: &[Method], protocol: Protocol) -> Result<Rep
     let mut partials: Vec<Vec<Partial>> = ds
         .scans
         .par_iter()
-        .map(|s| score_scan(ds, s, methods, protocol, n_learning))
+        .map_init(ScanBuffers::default, |buf, s| {
+            score_scan(ds, s, methods, protocol, n_learning, buf)
+        })
         .collect::<Result<_>>()?;
 
     let mut results = Vec::new();
@@ -411,25 +413,27 @@ impl PointPools {
     /// The pooled metrics and the AP of each range bin. Sorts the pools in place (more points
     /// may be added afterwards).
     pub fn metrics(&mut self) -> (PointMetrics, Vec<RangeBin>) {
-        // Each bin's sort and curve is independent: spread them over the threads.
-        let range_ap: Vec<RangeBin> = self
-            .bins
-            .par_iter_mut()
-            .enumerate()
-            .map(|(b, pool)| {
-                rayon::join(|| sort_keys(&mut pool.pos), || sort_keys(&mut pool.neg));
-                let pm = point_metrics(&[&pool.pos], &[&pool.neg]);
-                RangeBin {
-                    range_m: [RANGE_BINS[b].0, RANGE_BINS[b].1],
-                    ap: pm.ap,
-                    positives: pm.positives,
-                    negatives: pm.negatives,
-                }
-            })
-            .collect();
+        // Each bin's sort is independent: spread them over the threads. Then one pass over the
+        // pooled thresholds gives the pooled metrics and every bin's AP.
+        self.bins.par_iter_mut().for_each(|pool| {
+            rayon::join(|| sort_keys(&mut pool.pos), || sort_keys(&mut pool.neg));
+        });
         let pos: Vec<&[u32]> = self.bins.iter().map(|b| b.pos.as_slice()).collect();
         let neg: Vec<&[u32]> = self.bins.iter().map(|b| b.neg.as_slice()).collect();
-        (point_metrics(&pos, &neg), range_ap)
+        let (pooled, bin_ap) = point_metrics_by_run(&pos, &neg, true);
+        let range_ap = self
+            .bins
+            .iter()
+            .zip(bin_ap)
+            .enumerate()
+            .map(|(b, (pool, ap))| RangeBin {
+                range_m: [RANGE_BINS[b].0, RANGE_BINS[b].1],
+                ap,
+                positives: pool.pos.len() as u64,
+                negatives: pool.neg.len() as u64,
+            })
+            .collect();
+        (pooled, range_ap)
     }
 }
 
@@ -459,14 +463,24 @@ pub fn stu_range(p: &Point) -> f32 {
     (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt()
 }
 
+/// A worker's buffers, reused from scan to scan: no allocation, zeroing or page faults per scan.
+#[derive(Default)]
+struct ScanBuffers {
+    points: Vec<Point>,
+    labels: Vec<Label>,
+    scores: Vec<f32>,
+}
+
 fn score_scan(
     ds: &Dataset,
     s: &ScanRef,
     methods: &[Method],
     protocol: Protocol,
     n_learning: usize,
+    buf: &mut ScanBuffers,
 ) -> Result<Vec<Partial>> {
-    let (points, labels) = read_labeled_scan(&s.scan, &s.labels)?;
+    read_labeled_scan_into(&s.scan, &s.labels, &mut buf.points, &mut buf.labels)?;
+    let (points, labels) = (&buf.points, &buf.labels);
     let anomaly = |l: &Label| l.semantic() == ds.anomaly_label;
     let bins = evaluated_bins(
         points.len(),
@@ -482,17 +496,14 @@ fn score_scan(
     let mut out = Vec::with_capacity(methods.len());
     for m in methods {
         let path = m.score_path(s)?;
-        let scores = if scored {
-            read_scores(&path, points.len())?
+        let mut pools = PointPools::new();
+        if scored {
+            read_scores_into(&path, points.len(), &mut buf.scores)?;
+            pools.add(&bin, |k| anomaly(&labels[k]), &buf.scores);
         } else {
             check_score_count(&path, points.len())?;
-            Vec::new()
-        };
-        let mut pools = PointPools::new();
-        let mut objects = None;
-        if scored {
-            pools.add(&bin, |k| anomaly(&labels[k]), &scores);
         }
+        let mut objects = None;
         if let Some(p) = m.instance_path(s) {
             let pred = read_labels_for(&p, "instance labels", &s.scan, points.len())?;
             if scored {
@@ -510,7 +521,7 @@ fn score_scan(
             let p = m.semantic_path(s);
             let pred = read_labels_for(&p, "semantic predictions", &s.scan, points.len())?;
             let mut c = Confusion::new(n_learning);
-            for (pl, gl) in pred.iter().zip(&labels) {
+            for (pl, gl) in pred.iter().zip(labels) {
                 c.add(
                     ds.labels.learning(pl.semantic()),
                     ds.labels.learning(gl.semantic()),

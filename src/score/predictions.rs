@@ -187,32 +187,35 @@ pub fn check_score_count(path: &Path, points: usize) -> Result<()> {
 
 /// Scores of one scan as float32 (as the STU script casts them), checked against the point count.
 pub fn read_scores(path: &Path, points: usize) -> Result<Vec<f32>> {
+    let mut v = Vec::new();
+    read_scores_into(path, points, &mut v)?;
+    Ok(v)
+}
+
+/// As [`read_scores`], into a buffer reused from scan to scan.
+pub fn read_scores_into(path: &Path, points: usize, out: &mut Vec<f32>) -> Result<()> {
+    if path.extension().and_then(|e| e.to_str()) == Some("bin") {
+        if let Err(size) = crate::io::read_f32_file_into(path, out)? {
+            return Err(Error::invalid(
+                path,
+                format!("size {size} bytes is not a multiple of 4 (float32 scores)"),
+            ));
+        }
+        if let Some(i) = out.iter().position(|s| !s.is_finite()) {
+            return Err(Error::invalid(
+                path,
+                format!("score {i} is {} (scores must be finite)", out[i]),
+            ));
+        }
+        return check_count(path, out.len(), points);
+    }
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let scores = if path.extension().and_then(|e| e.to_str()) == Some("npy") {
+    *out = if path.extension().and_then(|e| e.to_str()) == Some("npy") {
         NpyScores::open(path, &bytes)?.read(path)?
-    } else if path.extension().and_then(|e| e.to_str()) == Some("bin") {
-        if bytes.len() % 4 != 0 {
-            return Err(Error::invalid(
-                path,
-                format!(
-                    "size {} bytes is not a multiple of 4 (float32 scores)",
-                    bytes.len()
-                ),
-            ));
-        }
-        let v: Vec<f32> = bytes
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
-            .collect();
-        if let Some(i) = v.iter().position(|s| !s.is_finite()) {
-            return Err(Error::invalid(
-                path,
-                format!("score {i} is {} (scores must be finite)", v[i]),
-            ));
-        }
-        v
     } else {
-        let mut v = Vec::with_capacity(points);
+        let mut v = std::mem::take(out);
+        v.clear();
+        v.reserve(points);
         for (no, line) in bytes.split(|&b| b == b'\n').enumerate() {
             let t = line.trim_ascii();
             if t.is_empty() {
@@ -248,13 +251,17 @@ pub fn read_scores(path: &Path, points: usize) -> Result<Vec<f32>> {
         }
         v
     };
-    if scores.len() != points {
+    check_count(path, out.len(), points)
+}
+
+fn check_count(path: &Path, scores: usize, points: usize) -> Result<()> {
+    if scores != points {
         return Err(Error::invalid(
             path,
-            format!("{} scores but the scan has {} points", scores.len(), points),
+            format!("{scores} scores but the scan has {points} points"),
         ));
     }
-    Ok(scores)
+    Ok(())
 }
 
 /// A `.npy` score file (`np.save`): a 1-D, C-order, little-endian float16, float32 or float64
