@@ -379,15 +379,35 @@ impl PointPools {
     /// One scan's points, with their bins from [`evaluated_bins`] and their scores.
     pub fn add(&mut self, bin: &[u8], anomaly: impl Fn(usize) -> bool, scores: &[f32]) {
         for (k, (&b, &score)) in bin.iter().zip(scores).enumerate() {
-            if b == NOT_EVALUATED {
-                continue;
+            if b != NOT_EVALUATED {
+                self.push(b, anomaly(k), score);
             }
-            let pool = &mut self.bins[b as usize];
-            if anomaly(k) {
-                pool.pos.push(key(score));
-            } else {
-                pool.neg.push(key(score));
+        }
+    }
+
+    /// As [`PointPools::add`], with the anomalies given by the labels (the loop `score` runs
+    /// on every point: no per-point closure, no index).
+    pub fn add_labelled(
+        &mut self,
+        bin: &[u8],
+        labels: &[Label],
+        anomaly_label: u16,
+        scores: &[f32],
+    ) {
+        for ((&b, l), &score) in bin.iter().zip(labels).zip(scores) {
+            if b != NOT_EVALUATED {
+                self.push(b, l.semantic() == anomaly_label, score);
             }
+        }
+    }
+
+    #[inline]
+    fn push(&mut self, bin: u8, anomaly: bool, score: f32) {
+        let pool = &mut self.bins[bin as usize];
+        if anomaly {
+            pool.pos.push(key(score));
+        } else {
+            pool.neg.push(key(score));
         }
     }
 
@@ -499,7 +519,7 @@ fn score_scan(
         let mut pools = PointPools::new();
         if scored {
             read_scores_into(&path, points.len(), &mut buf.scores)?;
-            pools.add(&bin, |k| anomaly(&labels[k]), &buf.scores);
+            pools.add_labelled(&bin, labels, ds.anomaly_label, &buf.scores);
         } else {
             check_score_count(&path, points.len())?;
         }

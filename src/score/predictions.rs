@@ -209,7 +209,21 @@ pub fn read_scores_into(path: &Path, points: usize, out: &mut Vec<f32>) -> Resul
         }
         return check_count(path, out.len(), points);
     }
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    // The file's bytes go into this thread's buffer, reused from file to file: a fresh
+    // allocation of a score file's size is an mmap, paid for in page faults on every read.
+    thread_local! {
+        static BYTES: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) };
+    }
+    BYTES.with_borrow_mut(|bytes| parse_scores(path, points, out, bytes))
+}
+
+fn parse_scores(path: &Path, points: usize, out: &mut Vec<f32>, bytes: &mut Vec<u8>) -> Result<()> {
+    use std::io::Read;
+    bytes.clear();
+    std::fs::File::open(path)
+        .and_then(|mut f| f.read_to_end(bytes))
+        .map_err(|e| Error::io(path, e))?;
+    let bytes = bytes.as_slice();
     *out = if path.extension().and_then(|e| e.to_str()) == Some("npy") {
         NpyScores::open(path, &bytes)?.read(path)?
     } else {
