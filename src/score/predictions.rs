@@ -225,7 +225,7 @@ fn parse_scores(path: &Path, points: usize, out: &mut Vec<f32>, bytes: &mut Vec<
         .map_err(|e| Error::io(path, e))?;
     let bytes = bytes.as_slice();
     *out = if path.extension().and_then(|e| e.to_str()) == Some("npy") {
-        NpyScores::open(path, &bytes)?.read(path)?
+        NpyScores::open(path, bytes)?.read(path)?
     } else {
         let mut v = std::mem::take(out);
         v.clear();
