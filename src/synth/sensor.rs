@@ -30,7 +30,33 @@ pub struct SensorProfile {
     pub range_noise_m: f64,
     pub dropout: f64,
     pub intensity_scale: f64,
+    /// Per-laser corrections (absent: an ideal sensor, every laser at the origin on its
+    /// nominal elevation).
+    #[serde(default)]
+    pub calibration: Option<CalibrationSpread>,
     pub labels: BTreeMap<String, u16>,
+}
+
+/// How far this sensor's lasers sit from the ideal, as Velodyne's calibration files describe a
+/// real unit: each laser's elevation off the nominal table, its vertical offset from the
+/// origin (one range per elevation block: the HDL-64E's upper and lower blocks differ), and its
+/// azimuth offset. The lasers are drawn once per profile, so every scan shares them.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationSpread {
+    pub elevation_jitter_deg: f64,
+    /// [min, max] per elevation block.
+    pub vertical_offset_m: Vec<(f64, f64)>,
+    pub azimuth_offset_deg: f64,
+}
+
+/// One laser of a synthetic sensor: the truth the ring estimator is tested against.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Laser {
+    pub elevation_deg: f64,
+    /// A point is at xy = d cos θ − h sin θ, z = d sin θ + h cos θ.
+    pub vertical_offset_m: f64,
+    pub azimuth_offset_deg: f64,
 }
 
 #[derive(Deserialize)]
@@ -76,12 +102,54 @@ impl SensorProfile {
         out
     }
 
+    /// The sensor's lasers, top to bottom.
+    pub fn lasers(&self) -> Vec<Laser> {
+        let nominal = self.elevations_deg();
+        let Some(c) = &self.calibration else {
+            return nominal
+                .into_iter()
+                .map(|e| Laser {
+                    elevation_deg: e,
+                    vertical_offset_m: 0.0,
+                    azimuth_offset_deg: 0.0,
+                })
+                .collect();
+        };
+        let mut rng = {
+            use rand::SeedableRng;
+            use sha2::Digest;
+            let mut h = sha2::Sha256::new();
+            h.update(b"lidar-ood/synth/calibration/v1");
+            h.update(self.sequence.as_bytes());
+            h.update((nominal.len() as u64).to_le_bytes());
+            ChaCha8Rng::from_seed(h.finalize().into())
+        };
+        let mut out = Vec::with_capacity(nominal.len());
+        let mut k = 0;
+        for (b, &(_, _, n)) in self.elevation_blocks.iter().enumerate() {
+            let (lo, hi) = c.vertical_offset_m[b.min(c.vertical_offset_m.len() - 1)];
+            for _ in 0..n {
+                out.push(Laser {
+                    elevation_deg: nominal[k]
+                        + rng.random_range(-c.elevation_jitter_deg..=c.elevation_jitter_deg),
+                    vertical_offset_m: rng.random_range(lo..=hi),
+                    azimuth_offset_deg: rng
+                        .random_range(-c.azimuth_offset_deg..=c.azimuth_offset_deg),
+                });
+                k += 1;
+            }
+        }
+        out
+    }
+
     pub fn label_of(&self, m: Material) -> u16 {
         self.labels[m.key()]
     }
 }
 
-/// Scan the scene: one ray per beam and azimuth step, ring by ring (as raw Velodyne order).
+/// Scan the scene: one ray per laser and azimuth step, ring by ring as KITTI stores its scans:
+/// each ring a full counter-clockwise turn from straight ahead, the top laser first. A laser
+/// fires from its offset origin, so its points lie on el = θ + asin(h / r) seen from the sensor.
 pub fn scan(
     profile: &SensorProfile,
     scene: &Scene,
@@ -106,18 +174,28 @@ pub fn scan(
     let mesh = TriMesh::new(verts, indices)
         .map_err(|e| Error::usage(format!("synthetic scene mesh: {e:?}")))?;
     let iso = Isometry::identity();
-    let origin = PPoint::new(0.0f32, 0.0, 0.0);
     let mut points = Vec::new();
     let mut labels = Vec::new();
-    let az0: f64 = rng.random_range(0.0..std::f64::consts::TAU);
-    for el in profile.elevations_deg() {
-        let el = el.to_radians();
-        for k in 0..profile.azimuth_steps {
-            let az = az0 - std::f64::consts::TAU * k as f64 / profile.azimuth_steps as f64;
-            let ((se, ce), (sa, ca)) = (sin_cos(el), sin_cos(az));
+    for laser in profile.lasers() {
+        let el = laser.elevation_deg.to_radians();
+        let se_ce = sin_cos(el);
+        // The laser's grid is offset + (j + ½) step; its turn is stored from the first return
+        // at or past straight ahead, as KITTI's rings are.
+        let step = std::f64::consts::TAU / profile.azimuth_steps as f64;
+        let offset = laser.azimuth_offset_deg.to_radians();
+        let first = (-offset / step - 0.5).ceil() as i64;
+        for k in first..first + profile.azimuth_steps as i64 {
+            let turn = offset + (k as f64 + 0.5) * step;
+            // atan2's range, (-π, π]: the turn starts at 0 and wraps at the back.
+            let az = turn
+                - std::f64::consts::TAU
+                    * ((turn + std::f64::consts::PI) / std::f64::consts::TAU).floor();
+            let ((se, ce), (sa, ca)) = (se_ce, sin_cos(az));
             let dir = [ce * ca, ce * sa, se];
+            let h = laser.vertical_offset_m;
+            let o = [-h * se * ca, -h * se * sa, h * ce];
             let ray = Ray::new(
-                origin,
+                PPoint::new(o[0] as f32, o[1] as f32, o[2] as f32),
                 Vector::new(dir[0] as f32, dir[1] as f32, dir[2] as f32),
             );
             let hit = mesh.cast_ray_and_get_normal(&iso, &ray, profile.max_range_m as f32, false);
@@ -145,9 +223,9 @@ pub fn scan(
                 * (1.0 - r / (2.0 * profile.max_range_m)))
                 .clamp(0.0, 0.99);
             points.push([
-                (r * dir[0]) as f32,
-                (r * dir[1]) as f32,
-                (r * dir[2]) as f32,
+                (o[0] + r * dir[0]) as f32,
+                (o[1] + r * dir[1]) as f32,
+                (o[2] + r * dir[2]) as f32,
                 (i * profile.intensity_scale) as f32,
             ]);
             labels.push(Label::new(profile.label_of(m), inst));
