@@ -14,6 +14,7 @@ pub mod manifest;
 pub mod math;
 pub mod mesh;
 pub mod modelnet;
+pub mod rings;
 pub mod score;
 pub mod stats;
 pub mod synth;

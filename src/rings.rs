@@ -1,0 +1,456 @@
+//! The scan's own sensor, estimated from its points (issue: fidelity mode `raycast`): which
+//! ring each point belongs to, each ring's beam model and its native azimuth grid.
+//!
+//! A laser k at elevation θ_k mounted h_k above the sensor origin puts a point at horizontal
+//! distance d cos θ − h sin θ and height d sin θ + h cos θ, so seen from the origin at range R
+//! its elevation is el = θ_k + asin(h_k / R): near points of one ring look higher than far ones.
+//! The range image of §4 assumes h = 0 and evenly spaced rows; real rings are neither.
+//!
+//! Rings are found by the point order: KITTI stores each ring as one counter-clockwise turn
+//! starting straight ahead (a ring starts where the azimuth crosses from negative to
+//! non-negative); nuScenes stores one firing of all 32 lasers after the other (point i is laser
+//! i mod 32), also after nuscenes2kitti, which drops the ring column but keeps the order.
+
+use crate::error::{Error, Result};
+use crate::io::Point;
+
+/// Points nearer than this are not used to fit a ring (the ego vehicle; STU's evaluation starts
+/// here too). A ring with too few points beyond it is fitted on all of its points beyond
+/// `LAST_RESORT_RANGE_M`.
+const MIN_FIT_RANGE_M: f64 = 2.5;
+const LAST_RESORT_RANGE_M: f64 = 0.5;
+
+/// One ring's beam model.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Ring {
+    /// θ_k.
+    pub elevation_deg: f64,
+    /// h_k.
+    pub vertical_offset_m: f64,
+    /// The ring's native azimuth step (the median step between consecutive returns).
+    pub azimuth_step_deg: f64,
+    /// Where the ring's azimuth grid starts: returns are at offset + j step.
+    pub azimuth_offset_deg: f64,
+    pub points: usize,
+    /// Median |el − model| of the ring's fitted points.
+    pub median_residual_deg: f64,
+}
+
+impl Ring {
+    /// The elevation this ring's beam has, seen from the origin, at range `r`.
+    pub fn elevation_at(&self, r: f64) -> f64 {
+        self.elevation_deg
+            + (self.vertical_offset_m / r)
+                .clamp(-1.0, 1.0)
+                .asin()
+                .to_degrees()
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RingSource {
+    /// One counter-clockwise turn per ring, in point order (KITTI).
+    PointOrder,
+    /// One firing of every laser after the other, in laser order (nuScenes sweeps, also after
+    /// nuscenes2kitti, which keeps the order and drops the ring column).
+    FiringOrder,
+}
+
+/// The sensor a scan was taken with, as far as its points tell.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SensorEstimate {
+    /// Top to bottom.
+    pub rings: Vec<Ring>,
+    /// Each point's ring (an index into `rings`).
+    #[serde(skip)]
+    pub ring_of: Vec<u16>,
+    pub source: RingSource,
+}
+
+fn elevation_deg(p: &Point) -> f64 {
+    let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
+    z.atan2(x.hypot(y)).to_degrees()
+}
+
+fn range_m(p: &Point) -> f64 {
+    let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
+    (x * x + y * y + z * z).sqrt()
+}
+
+fn azimuth_deg(p: &Point) -> f64 {
+    (p[1] as f64).atan2(p[0] as f64).to_degrees()
+}
+
+fn median(v: &mut [f64]) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    Some(v[v.len() / 2])
+}
+
+/// Estimate the sensor of one scan.
+pub fn estimate(points: &[Point]) -> Result<SensorEstimate> {
+    if points.len() < 1000 {
+        return Err(Error::usage(format!(
+            "{} points are too few to estimate the sensor's rings",
+            points.len()
+        )));
+    }
+    let (ring_of, source) = if let Some(r) = rings_by_point_order(points) {
+        (r, RingSource::PointOrder)
+    } else if let Some(r) = rings_by_firing_order(points) {
+        (r, RingSource::FiringOrder)
+    } else {
+        // Elevations alone do not separate rings: a laser 0.2 m off the origin moves a point
+        // 3 m away by 4°, more than the spacing of 64 rings. POSS's tag files would give its
+        // grid; they are not read yet.
+        return Err(Error::usage(
+            "the points are neither ring by ring (KITTI) nor firing by firing (nuScenes): \
+             the rings cannot be recovered",
+        ));
+    };
+    let n = ring_of.iter().map(|&r| r as usize + 1).max().unwrap_or(0);
+    let mut members: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for (i, &r) in ring_of.iter().enumerate() {
+        members[r as usize].push(i);
+    }
+    let fits: Vec<Option<Fit>> = members.iter().map(|m| fit_ring(points, m, None)).collect();
+    // A ring whose points all lie at about one range (the lowest ones, on flat ground: there
+    // el and 1 / R are tied by the ground itself) cannot tell θ from h: it takes the median h
+    // of the rings that can, and only θ is fitted.
+    let mut hs: Vec<f64> = fits
+        .iter()
+        .flatten()
+        .filter(|f| f.conditioned)
+        .map(|f| f.h)
+        .collect();
+    let h0 = median(&mut hs).unwrap_or(0.0);
+    let mut rings = Vec::with_capacity(n);
+    for (m, fit) in members.iter().zip(fits) {
+        let fit = match fit {
+            Some(f) if f.conditioned => Some(f),
+            _ => fit_ring(points, m, Some(h0)),
+        };
+        let Some(Fit {
+            theta, h, residual, ..
+        }) = fit
+        else {
+            return Err(Error::usage(format!(
+                "a ring of {} points has too few points beyond {LAST_RESORT_RANGE_M} m to fit",
+                m.len()
+            )));
+        };
+        let (step, offset) = azimuth_grid(points, m);
+        rings.push(Ring {
+            elevation_deg: theta,
+            vertical_offset_m: h,
+            azimuth_step_deg: step,
+            azimuth_offset_deg: offset,
+            points: m.len(),
+            median_residual_deg: residual,
+        });
+    }
+    Ok(SensorEstimate {
+        rings,
+        ring_of,
+        source,
+    })
+}
+
+/// Rings as turns in point order: a ring starts where the azimuth crosses from negative to
+/// non-negative. None when the order does not look like that (too few turns, or their
+/// elevations not descending ring after ring).
+fn rings_by_point_order(points: &[Point]) -> Option<Vec<u16>> {
+    let mut ring_of = Vec::with_capacity(points.len());
+    let mut ring = 0u16;
+    let mut starts = vec![0usize];
+    let mut prev = azimuth_deg(&points[0]);
+    ring_of.push(0);
+    for (i, p) in points.iter().enumerate().skip(1) {
+        let az = azimuth_deg(p);
+        if prev < 0.0 && az >= 0.0 && az - prev < 180.0 {
+            ring = ring.checked_add(1)?;
+            starts.push(i);
+        }
+        prev = az;
+        ring_of.push(ring);
+    }
+    let turns = starts.len();
+    if !(16..=256).contains(&turns) {
+        return None;
+    }
+    starts.push(points.len());
+    let medians: Vec<f64> = starts
+        .windows(2)
+        .map(|w| {
+            let mut far: Vec<f64> = (w[0]..w[1])
+                .filter(|&i| range_m(&points[i]) >= MIN_FIT_RANGE_M)
+                .map(|i| elevation_deg(&points[i]))
+                .collect();
+            median(&mut far).unwrap_or(f64::NAN)
+        })
+        .collect();
+    // (A turn without a point beyond 4 m has no say.)
+    let known: Vec<f64> = medians.into_iter().filter(|m| m.is_finite()).collect();
+    let descending = known.len() >= turns / 2 && known.windows(2).all(|m| m[1] < m[0]);
+    descending.then_some(ring_of)
+}
+
+/// Rings as positions within a firing: with P lasers fired one after the other at each
+/// azimuth, point i is laser i mod P, and the elevation repeats with period P. Points without a
+/// return (nuScenes keeps them, at the origin) are left out of the test. The rings are numbered
+/// top to bottom by their median elevation.
+fn rings_by_firing_order(points: &[Point]) -> Option<Vec<u16>> {
+    let el: Vec<Option<f64>> = points
+        .iter()
+        .map(|p| (range_m(p) >= MIN_FIT_RANGE_M).then(|| elevation_deg(p)))
+        .collect();
+    let spread = |lag: usize| -> f64 {
+        let mut d: Vec<f64> = el
+            .iter()
+            .zip(&el[lag..])
+            .filter_map(|(a, b)| Some((a.as_ref()? - b.as_ref()?).abs()))
+            .collect();
+        median(&mut d).unwrap_or(f64::INFINITY)
+    };
+    let neighbour = spread(1);
+    let period = (16..=128)
+        .filter(|&p| points.len().is_multiple_of(p))
+        .find(|&p| spread(p) < 0.1 && neighbour > 0.5)?;
+    let mut medians: Vec<(f64, usize)> = (0..period)
+        .map(|k| {
+            let mut v: Vec<f64> = el
+                .iter()
+                .skip(k)
+                .step_by(period)
+                .flatten()
+                .copied()
+                .collect();
+            (median(&mut v).unwrap_or(f64::NEG_INFINITY), k)
+        })
+        .collect();
+    medians.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let mut rank = vec![0u16; period];
+    for (r, (_, k)) in medians.iter().enumerate() {
+        rank[*k] = r as u16;
+    }
+    Some((0..points.len()).map(|i| rank[i % period]).collect())
+}
+
+/// A ring's fitted beam model.
+struct Fit {
+    theta: f64,
+    h: f64,
+    /// Median |residual|, degrees.
+    residual: f64,
+    /// Whether the ring's points tell h: its standard error under 1 cm, and h where a laser
+    /// can be (-5 to 50 cm; on flat ground el ≈ -H / R, and a ring that sees only the ground
+    /// fits the mounting height H instead).
+    conditioned: bool,
+}
+
+/// θ and h of one ring: least squares of el = θ + asin(h x), x = 1 / R, solved as the linear
+/// fit el = θ + h x' with x' = asin(h x) / h for the previous h (a fixed point: the first pass
+/// takes asin(h x) = h x), trimmed at 3 robust sigmas each pass. With `fixed_h`, only θ.
+fn fit_ring(points: &[Point], members: &[usize], fixed_h: Option<f64>) -> Option<Fit> {
+    let sample_beyond = |min_r: f64| -> Vec<(f64, f64)> {
+        members
+            .iter()
+            .map(|&i| (&points[i], range_m(&points[i])))
+            .filter(|(_, r)| *r >= min_r)
+            .map(|(p, r)| (1.0 / r, elevation_deg(p).to_radians()))
+            .collect()
+    };
+    let mut sample = sample_beyond(MIN_FIT_RANGE_M);
+    if sample.len() < 10 {
+        sample = sample_beyond(LAST_RESORT_RANGE_M);
+    }
+    let model = |(theta, h): (f64, f64), x: f64| theta + (h * x).clamp(-1.0, 1.0).asin();
+    let mut fit: (f64, f64) = (0.0, fixed_h.unwrap_or(0.0));
+    let mut conditioned = false;
+    for _ in 0..6 {
+        if sample.len() < 10 {
+            return None;
+        }
+        let h_prev = fit.1;
+        let xs = |x: f64| {
+            if h_prev.abs() > 1e-9 {
+                (h_prev * x).clamp(-1.0, 1.0).asin() / h_prev
+            } else {
+                x
+            }
+        };
+        let n = sample.len() as f64;
+        let (mx, my) = sample
+            .iter()
+            .fold((0.0, 0.0), |(a, b), (x, y)| (a + xs(*x) / n, b + y / n));
+        let (mut sxx, mut sxy) = (0.0, 0.0);
+        for (x, y) in &sample {
+            let x = xs(*x);
+            sxx += (x - mx) * (x - mx);
+            sxy += (x - mx) * (y - my);
+        }
+        let h = match fixed_h {
+            Some(h) => h,
+            None if sxx > 0.0 => sxy / sxx,
+            None => 0.0,
+        };
+        fit = (my - h * mx, h);
+        let sigma = (sample
+            .iter()
+            .map(|(x, y)| (y - model(fit, *x)).powi(2))
+            .sum::<f64>()
+            / (n - 2.0).max(1.0))
+        .sqrt();
+        conditioned = fixed_h.is_none()
+            && sxx > 0.0
+            && sigma / sxx.sqrt() < 0.01
+            && (-0.05..=0.5).contains(&h);
+        let mut res: Vec<f64> = sample
+            .iter()
+            .map(|(x, y)| (y - model(fit, *x)).abs())
+            .collect();
+        let mad = median(&mut res).unwrap_or(0.0);
+        let cut = (3.0 * 1.4826 * mad).max(0.002f64.to_radians());
+        sample.retain(|(x, y)| (y - model(fit, *x)).abs() <= cut);
+    }
+    let mut res: Vec<f64> = sample
+        .iter()
+        .map(|(x, y)| (y - model(fit, *x)).abs().to_degrees())
+        .collect();
+    Some(Fit {
+        theta: fit.0.to_degrees(),
+        h: fit.1,
+        residual: median(&mut res)?,
+        conditioned,
+    })
+}
+
+/// The ring's azimuth step (median of the steps between consecutive returns in azimuth order,
+/// the dropouts being multiples of it) and the grid's offset (circular mean of each return's
+/// phase within its step).
+fn azimuth_grid(points: &[Point], members: &[usize]) -> (f64, f64) {
+    let mut az: Vec<f64> = members.iter().map(|&i| azimuth_deg(&points[i])).collect();
+    az.sort_by(f64::total_cmp);
+    let mut steps: Vec<f64> = az
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .filter(|d| *d > 1e-6)
+        .collect();
+    let step = median(&mut steps).unwrap_or(360.0);
+    let (mut s, mut c) = (0.0, 0.0);
+    for a in &az {
+        let phase = (a / step).rem_euclid(1.0) * std::f64::consts::TAU;
+        s += phase.sin();
+        c += phase.cos();
+    }
+    let offset = s.atan2(c).rem_euclid(std::f64::consts::TAU) / std::f64::consts::TAU * step;
+    (step, offset)
+}
+
+impl SensorEstimate {
+    /// |el − model| of a point to the nearest ring model, in degrees: how far off the beams
+    /// of this sensor the point lies.
+    pub fn residual_deg(&self, p: &Point) -> f64 {
+        let (el, r) = (elevation_deg(p), range_m(p));
+        self.rings
+            .iter()
+            .map(|ring| (el - ring.elevation_at(r)).abs())
+            .fold(f64::INFINITY, f64::min)
+    }
+}
+
+/// How well inserted points follow the beams of the scan they were put into: the two numbers
+/// the `raycast` fidelity mode is judged by.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct BeamFidelity {
+    /// Median ring residual of the scan's own points 4-50 m away, degrees.
+    pub real_residual_deg: f64,
+    /// Median ring residual of the inserted points, degrees.
+    pub object_residual_deg: f64,
+    /// Median over (object, ring) pairs of ≥ 5 points: the object's points per degree of
+    /// azimuth on that ring over the base scan's on the same ring and interval.
+    pub density_ratio: Option<f64>,
+    pub object_points: usize,
+}
+
+impl SensorEstimate {
+    /// The ring whose model at the point's range is nearest its elevation.
+    pub fn nearest_ring(&self, p: &Point) -> usize {
+        let (el, r) = (elevation_deg(p), range_m(p));
+        let mut best = (f64::INFINITY, 0);
+        for (k, ring) in self.rings.iter().enumerate() {
+            let d = (el - ring.elevation_at(r)).abs();
+            if d < best.0 {
+                best = (d, k);
+            }
+        }
+        best.1
+    }
+
+    /// Measure inserted points (`objects`, one slice per object) against this estimate of the
+    /// base scan `base` it was made from; `real` are the scan points kept around them.
+    pub fn fidelity(&self, base: &[Point], real: &[Point], objects: &[&[Point]]) -> BeamFidelity {
+        let mut real_res: Vec<f64> = real
+            .iter()
+            .filter(|p| (4.0..=50.0).contains(&range_m(p)))
+            .map(|p| self.residual_deg(p))
+            .collect();
+        let mut obj_res: Vec<f64> = objects
+            .iter()
+            .flat_map(|o| o.iter())
+            .map(|p| self.residual_deg(p))
+            .collect();
+        let object_points = obj_res.len();
+        let mut ratios = Vec::new();
+        for o in objects {
+            let mut by_ring: std::collections::BTreeMap<usize, Vec<f64>> = Default::default();
+            for p in o.iter() {
+                by_ring
+                    .entry(self.nearest_ring(p))
+                    .or_default()
+                    .push(azimuth_deg(p));
+            }
+            for (k, mut az) in by_ring {
+                if az.len() < 5 {
+                    continue;
+                }
+                az.sort_by(f64::total_cmp);
+                // The object's interval on the ring, the short way round the ±180° seam.
+                let (lo, hi, wraps) = match az.windows(2).map(|w| w[1] - w[0]).enumerate().fold(
+                    (0usize, 0.0f64),
+                    |best, (i, gap)| if gap > best.1 { (i, gap) } else { best },
+                ) {
+                    (i, gap) if gap > 180.0 => (az[i + 1], az[i] + 360.0, true),
+                    _ => (az[0], az[az.len() - 1], false),
+                };
+                let width = hi - lo;
+                if width <= 0.0 {
+                    continue;
+                }
+                let inside = |a: f64| {
+                    let a = if wraps && a < lo { a + 360.0 } else { a };
+                    a >= lo && a <= hi
+                };
+                let base_count = self
+                    .ring_of
+                    .iter()
+                    .zip(base)
+                    .filter(|(r, p)| **r as usize == k && inside(azimuth_deg(p)))
+                    .count();
+                if base_count >= 2 {
+                    // n points span n - 1 steps: compare steps per degree on both sides.
+                    ratios.push((az.len() - 1) as f64 / (base_count - 1) as f64);
+                }
+            }
+        }
+        BeamFidelity {
+            real_residual_deg: median(&mut real_res).unwrap_or(f64::NAN),
+            object_residual_deg: median(&mut obj_res).unwrap_or(f64::NAN),
+            density_ratio: median(&mut ratios),
+            object_points,
+        }
+    }
+}

@@ -1,0 +1,189 @@
+//! The ring estimator (`lidar_ood::rings`) against known truth: synthetic sensors with
+//! realistic calibrations (non-uniform elevations, vertical offsets in blocks, azimuth offsets),
+//! and the real scans' own ring structure.
+
+mod common;
+
+use lidar_ood::rings::{estimate, RingSource};
+use lidar_ood::synth::{synthetic_scan, SensorProfile};
+
+/// θ within 0.02°, h within 2 cm, every ring found, for the 64-, 40- and 32-beam sensors.
+#[test]
+fn rings_of_synthetic_scans_match_their_lasers() {
+    for (sensor, beams) in [
+        ("semantickitti", 64),
+        ("semanticposs", 40),
+        ("nuscenes", 32),
+    ] {
+        let profile = SensorProfile::builtin(sensor).unwrap();
+        let lasers = profile.lasers();
+        assert_eq!(lasers.len(), beams);
+        // The calibration is realistic: offsets present, elevations off the nominal table.
+        assert!(
+            lasers.iter().all(|l| l.vertical_offset_m > 0.01),
+            "{sensor}"
+        );
+        for index in 0..2 {
+            let (points, _) = synthetic_scan(&profile, 3, index).unwrap();
+            let est = estimate(&points).unwrap();
+            assert_eq!(est.source, RingSource::PointOrder, "{sensor}");
+            assert_eq!(est.rings.len(), beams, "{sensor} scan {index}");
+            let (mut worst_theta, mut worst_h) = (0.0f64, 0.0f64);
+            for (ring, laser) in est.rings.iter().zip(&lasers) {
+                worst_theta = worst_theta.max((ring.elevation_deg - laser.elevation_deg).abs());
+                worst_h = worst_h.max((ring.vertical_offset_m - laser.vertical_offset_m).abs());
+                let step = 360.0 / profile.azimuth_steps as f64;
+                assert!(
+                    (ring.azimuth_step_deg - step).abs() < 1e-3 * step,
+                    "{sensor}: step {}",
+                    ring.azimuth_step_deg
+                );
+            }
+            eprintln!("{sensor} scan {index}: worst θ {worst_theta:.4}°, worst h {worst_h:.4} m");
+            assert!(
+                worst_theta <= 0.02,
+                "{sensor} scan {index}: θ off by {worst_theta}°"
+            );
+            assert!(
+                worst_h <= 0.02,
+                "{sensor} scan {index}: h off by {worst_h} m"
+            );
+        }
+    }
+}
+
+/// A scan in neither order is refused, not guessed at.
+#[test]
+fn a_scan_in_no_known_order_is_refused() {
+    let profile = SensorProfile::builtin("nuscenes").unwrap();
+    let (points, _) = synthetic_scan(&profile, 3, 0).unwrap();
+    let n = points.len();
+    let step = (7919..).find(|s| gcd(*s, n) == 1).unwrap();
+    let shuffled: Vec<_> = (0..n).map(|i| points[(i * step) % n]).collect();
+    let e = estimate(&shuffled).unwrap_err().to_string();
+    assert!(e.contains("rings cannot be recovered"), "{e}");
+    assert!(estimate(&points[..500]).is_err(), "too few points");
+}
+
+fn gcd(a: usize, b: usize) -> usize {
+    if b == 0 {
+        a
+    } else {
+        gcd(b, a % b)
+    }
+}
+
+/// The real KITTI scans: 64 turns in point order, elevations descending, and the upper block's
+/// effective vertical offset where Velodyne's HDL-64E calibrations put it (0.19-0.21 m).
+#[test]
+fn real_kitti_scans_have_64_rings_with_the_hdl64_upper_block_offsets() {
+    let Some(real) = common::real_data() else {
+        return;
+    };
+    let mut scans: Vec<_> = std::fs::read_dir(real.join("semantickitti/sequences/00/velodyne"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    scans.sort();
+    assert!(!scans.is_empty());
+    for p in scans {
+        let points = lidar_ood::io::read_scan(&p).unwrap();
+        let est = estimate(&points).unwrap();
+        assert_eq!(est.source, RingSource::PointOrder, "{}", p.display());
+        assert_eq!(est.rings.len(), 64, "{}", p.display());
+        assert!(est
+            .rings
+            .windows(2)
+            .all(|w| w[1].elevation_deg < w[0].elevation_deg));
+        let mut upper: Vec<f64> = est.rings[..32]
+            .iter()
+            .map(|r| r.vertical_offset_m)
+            .collect();
+        upper.sort_by(f64::total_cmp);
+        let h = upper[16];
+        assert!(
+            (0.18..=0.23).contains(&h),
+            "{}: upper-block h {h}",
+            p.display()
+        );
+        // The native azimuth step of the HDL-64E at 10 Hz, about 0.17-0.18 degrees.
+        let step = est.rings[10].azimuth_step_deg;
+        assert!((0.15..0.2).contains(&step), "step {step}");
+        eprintln!("{}: upper h {h:.3} m, step {step:.4}", p.display());
+    }
+}
+
+/// A real nuScenes sweep, laid out as nuscenes2kitti writes it (x, y, z, intensity; the ring
+/// column dropped, the order kept): its rings are recovered from the firing order, and agree
+/// with the ring column the sweep carries.
+#[test]
+fn real_nuscenes_sweep_rings_come_from_the_firing_order() {
+    let Some(real) = common::real_data() else {
+        return;
+    };
+    let dir = real.join("nuscenes/samples/LIDAR_TOP");
+    let sweep = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.to_string_lossy().ends_with(".pcd.bin"))
+        .expect("a sweep");
+    let raw = lidar_ood::io::read_nuscenes_sweep(&sweep).unwrap();
+    let points: Vec<lidar_ood::io::Point> = raw.iter().map(|p| [p[0], p[1], p[2], p[3]]).collect();
+    let est = estimate(&points).unwrap();
+    assert_eq!(est.source, RingSource::FiringOrder);
+    assert_eq!(est.rings.len(), 32);
+    // nuScenes numbers its rings bottom to top; ours go top to bottom.
+    for (p, &ring) in raw.iter().zip(&est.ring_of) {
+        assert_eq!(31 - ring as u32, p[4] as u32);
+    }
+    assert!(est
+        .rings
+        .windows(2)
+        .all(|w| w[1].elevation_deg < w[0].elevation_deg));
+    let step = est.rings[16].azimuth_step_deg;
+    assert!(
+        (0.3..0.36).contains(&step),
+        "HDL-32E at 20 Hz: ~1084 returns a turn, step {step}"
+    );
+}
+
+/// The fidelity measure on objects whose answer is known: a piece of a ring cut from the scan
+/// itself follows the beams (residual 0, density 1x); the same piece with a point between
+/// every two has twice the density; the piece lifted by half a degree is off the beams.
+#[test]
+fn beam_fidelity_of_known_objects() {
+    let profile = SensorProfile::builtin("semantickitti").unwrap();
+    let (points, _) = synthetic_scan(&profile, 3, 1).unwrap();
+    let est = estimate(&points).unwrap();
+    let az = |p: &lidar_ood::io::Point| (p[1] as f64).atan2(p[0] as f64).to_degrees();
+    let piece: Vec<lidar_ood::io::Point> = points
+        .iter()
+        .zip(&est.ring_of)
+        .filter(|(p, &r)| r == 40 && (10.0..20.0).contains(&az(p)))
+        .map(|(p, _)| *p)
+        .collect();
+    assert!(piece.len() >= 30, "{} points", piece.len());
+    let f = est.fidelity(&points, &points, &[&piece]);
+    assert!(
+        f.real_residual_deg < 1e-3 && f.object_residual_deg < 1e-3,
+        "{f:?}"
+    );
+    assert_eq!(f.density_ratio, Some(1.0));
+    let mut dense = piece.clone();
+    for w in piece.windows(2) {
+        let m = |i: usize| (w[0][i] + w[1][i]) / 2.0;
+        dense.push([m(0), m(1), m(2), m(3)]);
+    }
+    let f = est.fidelity(&points, &points, &[&dense]);
+    let d = f.density_ratio.unwrap();
+    assert!((1.9..=2.1).contains(&d), "{d}");
+    let lifted: Vec<_> = piece
+        .iter()
+        .map(|p| {
+            let r = (p[0] * p[0] + p[1] * p[1]).sqrt();
+            [p[0], p[1], p[2] + r * 0.5f32.to_radians().tan(), p[3]]
+        })
+        .collect();
+    let f = est.fidelity(&points, &points, &[&lifted]);
+    assert!(f.object_residual_deg > 0.1, "{f:?}");
+}
