@@ -155,7 +155,8 @@ pub fn compute(dir: &Path) -> Result<DatasetStats> {
         .map(|s| (s.key(), s))
         .collect();
     let insertions = dir.join(crate::dataset::INSERTIONS);
-    if let Some(extra) = scans.keys().find(|k| !lines.iter().any(|l| &l.scan == *k)) {
+    let listed: std::collections::BTreeSet<&str> = lines.iter().map(|l| l.scan.as_str()).collect();
+    if let Some(extra) = scans.keys().find(|k| !listed.contains(k.as_str())) {
         return Err(Error::invalid(
             &insertions,
             format!("no line for scan {extra}, which the dataset holds"),
@@ -230,9 +231,8 @@ pub fn compute(dir: &Path) -> Result<DatasetStats> {
     }
     let n_scans = lines.len();
     let with_objects: usize = per_scan.values().sum();
-    let showcase = lines
+    let showcase = pairs
         .iter()
-        .zip(refs_of(&lines, &scans))
         .filter(|(l, _)| !l.objects.is_empty())
         .max_by(|(a, _), (b, _)| {
             let points = |l: &InsertionLine| l.objects.iter().map(|o| o.points).sum::<usize>();
@@ -241,7 +241,7 @@ pub fn compute(dir: &Path) -> Result<DatasetStats> {
                 // max_by keeps the last of equals: prefer the earlier scan.
                 .then(b.scan.cmp(&a.scan))
         })
-        .map(|(_, s)| s.clone());
+        .map(|(_, s)| (*s).clone());
 
     let distance_bins = (radius / DISTANCE_BIN_M).ceil() as usize;
     let object_distance = (0..distance_bins)
@@ -324,13 +324,6 @@ pub fn compute(dir: &Path) -> Result<DatasetStats> {
             showcase,
         },
     })
-}
-
-fn refs_of<'a>(
-    lines: &'a [InsertionLine],
-    scans: &'a BTreeMap<String, ScanRef>,
-) -> impl Iterator<Item = &'a ScanRef> + 'a {
-    lines.iter().map(move |l| &scans[&l.scan])
 }
 
 /// [from, to), and the last bin also takes its upper edge.
