@@ -63,6 +63,16 @@ pub enum SamplingMode {
     Raycast,
 }
 
+impl SamplingMode {
+    /// The name a manifest and `dataset.json` spell it with.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SamplingMode::RangeImage => "range-image",
+            SamplingMode::Raycast => "raycast",
+        }
+    }
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Base {

@@ -79,7 +79,6 @@ impl ObjectView {
 
 /// What is known about one scan for the recording.
 pub struct ScanView<'a> {
-    pub key: &'a str,
     pub points: &'a [Point],
     pub labels: &'a [Label],
     pub objects: &'a [ObjectView],
@@ -471,19 +470,19 @@ impl Recorder {
     fn log_range_image(&self, scan: &ScanView, score_colours: Option<&[[u8; 3]]>) -> Result<()> {
         let e = rerun_err;
         let (h, w) = (self.projection.h, self.projection.w);
-        let mut range = vec![0f32; h * w];
-        let mut intensity = vec![0f32; h * w];
-        let mut seg = vec![0u16; h * w];
-        let mut nearest = vec![usize::MAX; h * w];
-        for (i, (p, l)) in scan.points.iter().zip(scan.labels).enumerate() {
-            let (c, r) = self.projection.cell_of_point(p);
-            if range[c] == 0.0 || (r as f32) < range[c] {
-                range[c] = r as f32;
-                intensity[c] = p[3];
-                seg[c] = l.semantic();
-                nearest[c] = i;
-            }
-        }
+        let nearest = self.projection.nearest_points(scan.points);
+        let range: Vec<f32> = nearest
+            .iter()
+            .map(|n| n.map_or(0.0, |(_, r)| r as f32))
+            .collect();
+        let intensity: Vec<f32> = nearest
+            .iter()
+            .map(|n| n.map_or(0.0, |(i, _)| scan.points[i][3]))
+            .collect();
+        let seg: Vec<u16> = nearest
+            .iter()
+            .map(|n| n.map_or(0, |(i, _)| scan.labels[i].semantic()))
+            .collect();
         let res = [w as u32, h as u32];
         let rec = &self.rec;
         rec.log(
@@ -512,7 +511,7 @@ impl Recorder {
         if let Some(colours) = score_colours {
             let rgb: Vec<u8> = nearest
                 .iter()
-                .flat_map(|&i| colours.get(i).copied().unwrap_or([0, 0, 0]))
+                .flat_map(|n| n.map_or([0, 0, 0], |(i, _)| colours[i]))
                 .collect();
             rec.log(entity::SCORES_IMAGE, &rerun::Image::from_rgb24(rgb, res))
                 .map_err(e)?;
@@ -682,7 +681,6 @@ pub fn record(o: &RecordOptions) -> Result<usize> {
         recorder.log_scan(
             scan_step(&key, position),
             &ScanView {
-                key: &key,
                 points: &points,
                 labels: &lab,
                 objects: &objects,

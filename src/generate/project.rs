@@ -80,6 +80,19 @@ impl Projection {
         hypot(p[0] as f64, p[1] as f64) <= radius
     }
 
+    /// The range image of a scan as the sensor saw it: per cell, the index and range of the
+    /// point nearest the sensor (the first of equals), None for an empty cell.
+    pub fn nearest_points(&self, points: &[Point]) -> Vec<Option<(usize, f64)>> {
+        let mut nearest: Vec<Option<(usize, f64)>> = vec![None; self.h * self.w];
+        for (i, p) in points.iter().enumerate() {
+            let (c, r) = self.cell_of_point(p);
+            if nearest[c].is_none_or(|(_, best)| r < best) {
+                nearest[c] = Some((i, r));
+            }
+        }
+        nearest
+    }
+
     /// Angular cell size (azimuth, elevation) in radians.
     pub fn cell_size(&self) -> (f64, f64) {
         (

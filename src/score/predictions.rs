@@ -159,30 +159,46 @@ impl Method {
 /// per point, without parsing it: raw files by size, text files by counting lines. Anything
 /// unusual (blank lines, a count off) falls back to the full parse, which names the fault.
 pub fn check_score_count(path: &Path, points: usize) -> Result<()> {
-    if path.extension().and_then(|e| e.to_str()) == Some("npy") {
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        let npy = NpyScores::open(path, &bytes)?;
-        if npy.len == points {
-            return Ok(());
-        }
-    } else if path.extension().and_then(|e| e.to_str()) == Some("bin") {
+    let looks_right = if path.extension().and_then(|e| e.to_str()) == Some("bin") {
         let size = std::fs::metadata(path)
             .map_err(|e| Error::io(path, e))?
             .len() as usize;
-        if size == 4 * points {
-            return Ok(());
-        }
+        size == 4 * points
+    } else if path.extension().and_then(|e| e.to_str()) == Some("npy") {
+        with_file(
+            path,
+            |bytes| Ok(NpyScores::open(path, bytes)?.len == points),
+        )?
     } else {
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-        let newlines = memchr::memchr_iter(b'\n', &bytes).count();
-        let lines = newlines + (bytes.last().is_some_and(|&b| b != b'\n')) as usize;
-        let blank =
-            bytes.first() == Some(&b'\n') || memchr::memmem::find(&bytes, b"\n\n").is_some();
-        if lines == points && !blank {
-            return Ok(());
-        }
+        with_file(path, |bytes| {
+            let newlines = memchr::memchr_iter(b'\n', bytes).count();
+            let lines = newlines + (bytes.last().is_some_and(|&b| b != b'\n')) as usize;
+            let blank =
+                bytes.first() == Some(&b'\n') || memchr::memmem::find(bytes, b"\n\n").is_some();
+            Ok(lines == points && !blank)
+        })?
+    };
+    if looks_right {
+        return Ok(());
     }
     read_scores(path, points).map(|_| ())
+}
+
+/// `f` on the bytes of the file at `path`, read into this thread's buffer, which is reused
+/// from file to file: a fresh allocation of a score file's size is an mmap, paid for in page
+/// faults on every read.
+fn with_file<T>(path: &Path, f: impl FnOnce(&[u8]) -> Result<T>) -> Result<T> {
+    use std::io::Read;
+    thread_local! {
+        static BYTES: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) };
+    }
+    BYTES.with_borrow_mut(|bytes| {
+        bytes.clear();
+        std::fs::File::open(path)
+            .and_then(|mut file| file.read_to_end(bytes))
+            .map_err(|e| Error::io(path, e))?;
+        f(bytes)
+    })
 }
 
 /// Scores of one scan as float32 (as the STU script casts them), checked against the point count.
@@ -209,21 +225,10 @@ pub fn read_scores_into(path: &Path, points: usize, out: &mut Vec<f32>) -> Resul
         }
         return check_count(path, out.len(), points);
     }
-    // The file's bytes go into this thread's buffer, reused from file to file: a fresh
-    // allocation of a score file's size is an mmap, paid for in page faults on every read.
-    thread_local! {
-        static BYTES: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) };
-    }
-    BYTES.with_borrow_mut(|bytes| parse_scores(path, points, out, bytes))
+    with_file(path, |bytes| parse_scores(path, points, out, bytes))
 }
 
-fn parse_scores(path: &Path, points: usize, out: &mut Vec<f32>, bytes: &mut Vec<u8>) -> Result<()> {
-    use std::io::Read;
-    bytes.clear();
-    std::fs::File::open(path)
-        .and_then(|mut f| f.read_to_end(bytes))
-        .map_err(|e| Error::io(path, e))?;
-    let bytes = bytes.as_slice();
+fn parse_scores(path: &Path, points: usize, out: &mut Vec<f32>, bytes: &[u8]) -> Result<()> {
     *out = if path.extension().and_then(|e| e.to_str()) == Some("npy") {
         NpyScores::open(path, bytes)?.read(path)?
     } else {

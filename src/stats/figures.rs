@@ -121,6 +121,39 @@ where
         .map_err(draw_err(name))
 }
 
+fn whole(v: &f64) -> String {
+    format!("{v:.0}")
+}
+
+/// Axes of the two plots: descriptions, whole-number ticks, a faint grid (vertical lines too
+/// when `x_grid`).
+fn plot_axes<'a, X, Y>(
+    chart: &mut ChartContext<'a, BitMapBackend<'a>, Cartesian2d<X, Y>>,
+    x_desc: &str,
+    y_desc: &str,
+    x_grid: bool,
+    name: &'static str,
+) -> Result<()>
+where
+    X: Ranged<ValueType = f64> + plotters::coord::ranged1d::ValueFormatter<f64>,
+    Y: Ranged<ValueType = f64> + plotters::coord::ranged1d::ValueFormatter<f64>,
+{
+    let mut mesh = chart.configure_mesh();
+    if !x_grid {
+        mesh.disable_x_mesh();
+    }
+    mesh.x_desc(x_desc)
+        .y_desc(y_desc)
+        .x_label_formatter(&whole)
+        .y_label_formatter(&whole)
+        .label_style((FONT, 13))
+        .axis_desc_style((FONT, 15))
+        .light_line_style(BLACK.mix(0.04))
+        .bold_line_style(BLACK.mix(0.12))
+        .draw()
+        .map_err(draw_err(name))
+}
+
 fn with_area(
     fig: &mut Figure,
     draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>) -> Result<()>,
@@ -293,18 +326,13 @@ pub fn points_per_object(stats: &[DatasetStats]) -> Result<Figure> {
             .y_label_area_size(64)
             .build_cartesian_2d(0.0..radius, (1.0..max * 1.5).log_scale())
             .map_err(&e)?;
-        chart
-            .configure_mesh()
-            .x_desc("distance of the object centre from the sensor (m)")
-            .y_desc("points on the object (log scale)")
-            .x_label_formatter(&|v| format!("{v:.0}"))
-            .y_label_formatter(&|v| format!("{v:.0}"))
-            .label_style((FONT, 13))
-            .axis_desc_style((FONT, 15))
-            .light_line_style(BLACK.mix(0.04))
-            .bold_line_style(BLACK.mix(0.12))
-            .draw()
-            .map_err(&e)?;
+        plot_axes(
+            &mut chart,
+            "distance of the object centre from the sensor (m)",
+            "points on the object (log scale)",
+            true,
+            NAME,
+        )?;
         for (k, s) in stats.iter().enumerate() {
             let c = SERIES[k % 2];
             chart
@@ -371,19 +399,13 @@ pub fn object_distance(stats: &[DatasetStats]) -> Result<Figure> {
             .y_label_area_size(60)
             .build_cartesian_2d(0.0..radius, 0.0..max * 1.15)
             .map_err(&e)?;
-        chart
-            .configure_mesh()
-            .disable_x_mesh()
-            .x_desc("distance of the object centre (m)")
-            .y_desc("objects")
-            .x_label_formatter(&|v| format!("{v:.0}"))
-            .y_label_formatter(&|v| format!("{v:.0}"))
-            .label_style((FONT, 13))
-            .axis_desc_style((FONT, 15))
-            .light_line_style(BLACK.mix(0.04))
-            .bold_line_style(BLACK.mix(0.12))
-            .draw()
-            .map_err(&e)?;
+        plot_axes(
+            &mut chart,
+            "distance of the object centre (m)",
+            "objects",
+            false,
+            NAME,
+        )?;
         let n = stats.len() as f64;
         for (k, s) in stats.iter().enumerate() {
             let c = SERIES[k % 2];
@@ -418,37 +440,39 @@ struct RangeImage {
     intensity: Vec<f32>,
     label: Vec<u16>,
     filled: Vec<bool>,
-    range: Vec<f64>,
     instance: Vec<u16>,
 }
 
 impl RangeImage {
     fn new(p: &Projection, points: &[Point], labels: &[Label], anomaly: u16) -> Self {
-        let n = p.h * p.w;
-        let mut img = RangeImage {
+        let nearest = p.nearest_points(points);
+        let of = |i: usize| labels[i];
+        RangeImage {
             h: p.h,
             w: p.w,
-            intensity: vec![0.0; n],
-            label: vec![0; n],
-            filled: vec![false; n],
-            range: vec![f64::INFINITY; n],
-            instance: vec![0; n],
-        };
-        for (pt, l) in points.iter().zip(labels) {
-            let (c, r) = p.cell_of_point(pt);
-            if r < img.range[c] {
-                img.range[c] = r;
-                img.filled[c] = true;
-                img.intensity[c] = pt[3];
-                img.label[c] = l.semantic();
-                img.instance[c] = if l.semantic() == anomaly {
-                    l.instance()
-                } else {
-                    0
-                };
-            }
+            intensity: nearest
+                .iter()
+                .map(|n| n.map_or(0.0, |(i, _)| points[i][3]))
+                .collect(),
+            label: nearest
+                .iter()
+                .map(|n| n.map_or(0, |(i, _)| of(i).semantic()))
+                .collect(),
+            filled: nearest.iter().map(Option::is_some).collect(),
+            instance: nearest
+                .iter()
+                .map(|n| {
+                    n.map_or(0, |(i, _)| {
+                        let l = of(i);
+                        if l.semantic() == anomaly {
+                            l.instance()
+                        } else {
+                            0
+                        }
+                    })
+                })
+                .collect(),
         }
-        img
     }
 
     /// The cells of an instance, as column spans and a row span; an object across the ±180°
@@ -677,7 +701,6 @@ mod tests {
             intensity: vec![0.0; 64],
             label: vec![0; 64],
             filled: vec![true; 64],
-            range: vec![1.0; 64],
             instance: vec![0; 64],
         };
         for c in [16, 17, 31, 47] {

@@ -18,7 +18,7 @@ use crate::dataset::{read_insertions, DatasetJson, InsertionLine, Rejection};
 use crate::error::{Error, Result};
 use crate::io::{read_labeled_scan_into, Label, Point};
 use crate::layout::{list_scans, ScanRef};
-use crate::manifest::BaseLayout;
+use crate::manifest::{BaseLayout, SamplingMode};
 pub use sketch::{Sketch, Spread};
 
 /// Object distances are counted in bins of this width (m).
@@ -81,7 +81,7 @@ pub struct DatasetStats {
     pub dataset: String,
     pub split: String,
     pub seed: u64,
-    pub sampling: String,
+    pub sampling: SamplingMode,
     pub radius_m: f64,
     pub anomaly_label: u16,
     pub scans: usize,
@@ -108,8 +108,8 @@ impl DatasetStats {
     /// "SemanticKITTI-OoD multi, seed 1": what a legend or a column header calls it.
     pub fn title(&self) -> String {
         let mut t = format!("{} {}, seed {}", self.dataset, self.split, self.seed);
-        if self.sampling != "range-image" {
-            t += &format!(", {}", self.sampling);
+        if self.sampling != SamplingMode::RangeImage {
+            t += &format!(", {}", self.sampling.as_str());
         }
         t
     }
@@ -290,10 +290,7 @@ pub fn compute(dir: &Path) -> Result<DatasetStats> {
         dataset: ds.identity.dataset.clone(),
         split: ds.identity.split.clone(),
         seed: ds.identity.seed,
-        sampling: serde_json::to_value(ds.identity.sampling)
-            .ok()
-            .and_then(|v| v.as_str().map(str::to_string))
-            .unwrap_or_default(),
+        sampling: ds.identity.sampling,
         radius_m: radius,
         anomaly_label: anomaly,
         scans: n_scans,

@@ -18,13 +18,23 @@ use crate::manifest::BaseLayout;
 
 pub use sensor::SensorProfile;
 
-fn stream(seed: u64, what: &str, index: usize) -> ChaCha8Rng {
+/// A random stream keyed by the SHA-256 of `parts`, in order: portable and independent of
+/// everything else drawn.
+pub(crate) fn keyed_stream(parts: &[&[u8]]) -> ChaCha8Rng {
     let mut h = Sha256::new();
-    h.update(b"lidar-ood/synth/v1");
-    h.update(seed.to_le_bytes());
-    h.update(what.as_bytes());
-    h.update((index as u64).to_le_bytes());
+    for p in parts {
+        h.update(p);
+    }
     ChaCha8Rng::from_seed(h.finalize().into())
+}
+
+fn stream(seed: u64, what: &str, index: usize) -> ChaCha8Rng {
+    keyed_stream(&[
+        b"lidar-ood/synth/v1",
+        &seed.to_le_bytes(),
+        what.as_bytes(),
+        &(index as u64).to_le_bytes(),
+    ])
 }
 
 /// One synthetic scan (scene `index` of the seed), scanned with `profile`.

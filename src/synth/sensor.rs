@@ -115,15 +115,11 @@ impl SensorProfile {
                 })
                 .collect();
         };
-        let mut rng = {
-            use rand::SeedableRng;
-            use sha2::Digest;
-            let mut h = sha2::Sha256::new();
-            h.update(b"lidar-ood/synth/calibration/v1");
-            h.update(self.sequence.as_bytes());
-            h.update((nominal.len() as u64).to_le_bytes());
-            ChaCha8Rng::from_seed(h.finalize().into())
-        };
+        let mut rng = super::keyed_stream(&[
+            b"lidar-ood/synth/calibration/v1",
+            self.sequence.as_bytes(),
+            &(nominal.len() as u64).to_le_bytes(),
+        ]);
         let mut out = Vec::with_capacity(nominal.len());
         let mut k = 0;
         for (b, &(_, _, n)) in self.elevation_blocks.iter().enumerate() {
