@@ -134,11 +134,25 @@ fn beyond_fit_range(p: &Point) -> bool {
     x * x + y * y + z * z >= MIN_FIT_RANGE_M * MIN_FIT_RANGE_M
 }
 
-/// Whether atan2(y, x) of a point is negative, without computing it: y < 0, or y = −0 with x
-/// negative (atan2(−0, x < 0) = −π).
-fn azimuth_negative(p: &Point) -> bool {
-    p[1] < 0.0 || (p[1] == 0.0 && p[1].is_sign_negative() && p[0].is_sign_negative())
+/// How far round a turn a point is, counter-clockwise from straight ahead, without
+/// trigonometry: the "diamond angle" in [0, 4), a quarter turn per unit, monotonic in the
+/// azimuth though not proportional to it (20° is 0.18-0.36 units).
+fn turn_progress(p: &Point) -> f64 {
+    let (x, y) = (p[0] as f64, p[1] as f64);
+    if x == 0.0 && y == 0.0 {
+        return 0.0;
+    }
+    match (x >= 0.0, y >= 0.0) {
+        (true, true) => y / (x + y),
+        (false, true) => 1.0 - x / (y - x),
+        (false, false) => 2.0 - y / (-x - y),
+        (true, false) => 3.0 + x / (x - y),
+    }
 }
+
+/// A new turn starts where the progress falls back by more than this (about 20-30°). Within a
+/// turn of a real KITTI scan it falls back by at most 7° (motion compensation moves near points).
+const TURN_FALLBACK: f64 = 0.3;
 
 /// The upper median (the element at len / 2 in sorted order).
 pub(crate) fn median(v: &mut [f64]) -> Option<f64> {
@@ -254,9 +268,11 @@ pub fn estimate_with(points: &[Point], grid: Option<TagGrid>) -> Result<SensorEs
     })
 }
 
-/// Rings as turns in point order: a ring starts where the azimuth crosses from negative to
-/// non-negative. None when the order does not look like that (too few turns, or their
-/// elevations not descending ring after ring, nine steps in ten).
+/// Rings as turns in point order: a ring starts where the azimuth, counted counter-clockwise
+/// from straight ahead, falls back (a full ring from just below a turn to just above 0; a
+/// sparse one, an upper ring that sees only a building in front, from wherever its last return
+/// was). None when the order does not look like that (too few turns, or their elevations not
+/// descending ring after ring, nine steps in ten).
 fn rings_by_point_order(points: &[Point]) -> Option<Vec<u16>> {
     let mut ring_of = Vec::with_capacity(points.len());
     let mut ring = 0u16;
@@ -264,10 +280,7 @@ fn rings_by_point_order(points: &[Point]) -> Option<Vec<u16>> {
     ring_of.push(0);
     for (i, w) in points.windows(2).enumerate() {
         let (prev, p) = (&w[0], &w[1]);
-        // From azimuth a < 0 to b ≥ 0 the short way (b − a < 180°): counter-clockwise, so the
-        // cross product of the two directions is positive (exact in f64 from f32 inputs).
-        let cross = prev[0] as f64 * p[1] as f64 - prev[1] as f64 * p[0] as f64;
-        if azimuth_negative(prev) && !azimuth_negative(p) && cross > 0.0 {
+        if turn_progress(p) < turn_progress(prev) - TURN_FALLBACK {
             ring = ring.checked_add(1)?;
             starts.push(i + 1);
         }

@@ -72,6 +72,33 @@ fn rings_whose_medians_swap_are_still_found() {
     }
 }
 
+/// An upper ring that sees only what stands in front (synthetic nuScenes, seed 11, scan 0: its
+/// top rings return 250-340 points, all ahead) ends its turn without crossing straight ahead
+/// again; its turn still ends where the next ring's starts, and every laser gets its own ring
+/// (the rule of a wrap through 0° alone merged the top three).
+#[test]
+fn a_sparse_ring_ends_where_the_next_begins() {
+    let profile = SensorProfile::builtin("nuscenes").unwrap();
+    let lasers = profile.lasers();
+    let (points, _) = synthetic_scan(&profile, 11, 0).unwrap();
+    let est = estimate(&points).unwrap();
+    assert_eq!(est.source, RingSource::PointOrder);
+    assert_eq!(est.rings.len(), 32);
+    assert!(
+        est.rings[0].points < 400,
+        "a sparse top ring: {:?}",
+        est.rings[0]
+    );
+    for (k, (ring, laser)) in est.rings.iter().zip(&lasers).enumerate() {
+        assert!(
+            (ring.elevation_deg - laser.elevation_deg).abs() <= 0.02,
+            "ring {k}: θ {} against {}",
+            ring.elevation_deg,
+            laser.elevation_deg
+        );
+    }
+}
+
 /// SemanticPOSS's tag grid gives each point's row (its loaders do `proj[tags] = points`). With
 /// its rows stored from the back (as a range image is), the point order would split every row
 /// in two at straight ahead; the grid still gives each laser its own ring.
