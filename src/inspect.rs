@@ -62,8 +62,13 @@ impl SensorSummary {
             .file
             .sensor
             .beams;
-        let est =
-            crate::rings::estimate_scan(points, tag.as_deref(), rows).map_err(|e| e.to_string())?;
+        // Without a tag grid the sensor is unknown here, so clustered rings are not held to a
+        // beam count (generate holds them to its manifest's).
+        let est = match tag {
+            Some(tag) => crate::rings::estimate_scan(points, Some(&tag), rows),
+            None => crate::rings::estimate(points),
+        }
+        .map_err(|e| e.to_string())?;
         let median = |mut v: Vec<f64>| crate::rings::median(&mut v).unwrap_or(f64::NAN);
         let rings = &est.rings;
         let h: Vec<f64> = rings.iter().map(|r| r.vertical_offset_m).collect();

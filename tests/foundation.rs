@@ -447,6 +447,23 @@ fn inspect_prints_scan_mesh_and_dataset_summaries() {
         out.contains("sensor      not recovered:") && out.contains("rings cannot be recovered"),
         "{out}"
     );
+    // A synthetic 32-beam scan in no known order: its rings are clustered from its elevations,
+    // and inspect (which knows no manifest) holds them to no beam count.
+    let profile = lidar_ood::synth::SensorProfile::builtin("nuscenes").unwrap();
+    let (pts, _) = lidar_ood::synth::synthetic_scan(&profile, 3, 0).unwrap();
+    let mut order: Vec<usize> = (0..pts.len()).collect();
+    {
+        use rand::seq::SliceRandom;
+        use rand::SeedableRng;
+        order.shuffle(&mut rand_chacha::ChaCha8Rng::seed_from_u64(1));
+    }
+    let mixed: Vec<_> = order.iter().map(|&i| pts[i]).collect();
+    write_scan(&shuffled, &mixed).unwrap();
+    let out = run_ok(&["inspect", s(&shuffled)]);
+    assert!(
+        out.contains("sensor      32 rings (elevation-clusters)"),
+        "{out}"
+    );
 }
 
 #[test]

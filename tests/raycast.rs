@@ -389,31 +389,90 @@ fn inverted_face_winding_is_shaded_the_same() {
     }
 }
 
+/// Rewrite a scan (and its labels with it) in an order that is neither ring by ring nor firing
+/// by firing, as a tool that reorders points leaves it.
+fn shuffle_scan(bin: &Path, label: &Path) {
+    let (points, labels) = read_labeled_scan(bin, label).unwrap();
+    use rand::seq::SliceRandom;
+    use rand::SeedableRng;
+    let mut order: Vec<usize> = (0..points.len()).collect();
+    order.shuffle(&mut rand_chacha::ChaCha8Rng::seed_from_u64(
+        points.len() as u64
+    ));
+    let p: Vec<Point> = order.iter().map(|&i| points[i]).collect();
+    let l: Vec<_> = order.iter().map(|&i| labels[i]).collect();
+    lidar_ood::io::write_scan(bin, &p).unwrap();
+    lidar_ood::io::write_labels(label, &l).unwrap();
+}
+
+/// A base whose points were reordered: the rings come from clustering the elevations, and the
+/// objects follow the beams as they do in a scan stored ring by ring.
+#[test]
+fn raycast_follows_the_beams_of_scans_in_no_known_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let modelnet = synthetic_modelnet(dir.path());
+    for (sensor, manifest, sequence, anomaly) in [
+        ("semantickitti", "semantickitti-ood", "08", 2),
+        ("nuscenes", "nuscenes-ood", "0003", 100),
+    ] {
+        let base = synthetic_base(dir.path(), sensor, 10);
+        let scans: Vec<PathBuf> = walk_bins(&base);
+        assert_eq!(scans.len(), 10, "{sensor}");
+        for bin in &scans {
+            let label = bin
+                .parent()
+                .unwrap()
+                .with_file_name("labels")
+                .join(bin.file_name().unwrap())
+                .with_extension("label");
+            shuffle_scan(bin, &label);
+        }
+        let sensor_est = estimate(&read_scan(&scans[0]).unwrap()).unwrap();
+        assert_eq!(
+            sensor_est.source,
+            lidar_ood::rings::RingSource::ElevationClusters,
+            "{sensor}"
+        );
+        let out = dir.path().join(format!("{sensor}-shuffled"));
+        let mut a = generate_cmd(manifest, "multi", &base, &modelnet, &out);
+        a.extend(["--sequences", sequence, "--sampling", "raycast"]);
+        run_ok(&a);
+        let f = measure(&base, &out).unwrap();
+        assert_follows_the_beams(
+            &f,
+            &format!("synthetic {sensor} in no known order, raycast"),
+        );
+        assert_eq!(check_native_dataset(&base, &out, anomaly), f.object_points);
+    }
+}
+
+fn walk_bins(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            out.extend(walk_bins(&p));
+        } else if p.extension().is_some_and(|x| x == "bin") {
+            out.push(p);
+        }
+    }
+    out.sort();
+    out
+}
+
+/// Clusters are a guess the sensor's beam count confirms: a 32-beam scan in no known order in a
+/// 64-beam dataset is refused by name, and nothing is finalized.
 #[test]
 fn a_base_scan_whose_rings_cannot_be_recovered_is_refused_by_name() {
     let dir = tempfile::tempdir().unwrap();
     let (base, modelnet) = synthetic_inputs(dir.path(), 3);
-    // Shuffle one scan's points (and labels with them): neither ring nor firing order.
     let bin = base.join("sequences/08/velodyne/000001.bin");
     let label = base.join("sequences/08/labels/000001.label");
-    let (points, labels) = read_labeled_scan(&bin, &label).unwrap();
-    let n = points.len();
-    let order: Vec<usize> = (0..n).map(|i| (i * 7919) % n).collect();
-    assert_eq!(
-        order.iter().collect::<BTreeSet<_>>().len(),
-        n,
-        "a permutation"
-    );
-    let mut b = Vec::new();
-    let mut l = Vec::new();
-    for &i in &order {
-        for v in points[i] {
-            b.extend(v.to_le_bytes());
-        }
-        l.extend(labels[i].0.to_le_bytes());
-    }
-    std::fs::write(&bin, b).unwrap();
-    std::fs::write(&label, l).unwrap();
+    let profile = SensorProfile::builtin("nuscenes").unwrap();
+    let (points, labels) = lidar_ood::synth::synthetic_scan(&profile, 3, 0).unwrap();
+    lidar_ood::io::write_scan(&bin, &points).unwrap();
+    lidar_ood::io::write_labels(&label, &labels).unwrap();
+    shuffle_scan(&bin, &label);
     let out = dir.path().join("out");
     let mut a = generate_cmd("semantickitti-ood", "single", &base, &modelnet, &out);
     a.extend(["--sampling", "raycast", "--seed", "1"]);
@@ -428,7 +487,7 @@ fn a_base_scan_whose_rings_cannot_be_recovered_is_refused_by_name() {
     a[2] = s(&manifest);
     let e = run_err(&a);
     assert!(
-        e.contains("000001.bin") && e.contains("rings cannot be recovered"),
+        e.contains("000001.bin") && e.contains("found 32 rings where the sensor has 64"),
         "{e}"
     );
     assert!(

@@ -4,17 +4,20 @@
 
 mod common;
 
-use lidar_ood::rings::{estimate, estimate_with, RingSource, TagGrid};
+use lidar_ood::rings::{estimate, estimate_scan, estimate_with, RingSource, TagGrid};
 use lidar_ood::synth::{synthetic_scan, synthetic_scan_grid, SensorProfile};
+
+/// The built-in synthetic sensors and their beams.
+const SENSORS: [(&str, usize); 3] = [
+    ("semantickitti", 64),
+    ("semanticposs", 40),
+    ("nuscenes", 32),
+];
 
 /// θ within 0.02°, h within 2 cm, every ring found, for the 64-, 40- and 32-beam sensors.
 #[test]
 fn rings_of_synthetic_scans_match_their_lasers() {
-    for (sensor, beams) in [
-        ("semantickitti", 64),
-        ("semanticposs", 40),
-        ("nuscenes", 32),
-    ] {
+    for (sensor, beams) in SENSORS {
         let profile = SensorProfile::builtin(sensor).unwrap();
         let lasers = profile.lasers();
         assert_eq!(lasers.len(), beams);
@@ -52,17 +55,9 @@ fn rings_of_synthetic_scans_match_their_lasers() {
     }
 }
 
-/// Two adjacent lasers a tenth of a degree apart with different offsets can swap the medians of
-/// their turns (synthetic KITTI, seed 0, scan 118, found by the benchmark's 500 scans): the rings
-/// are still found, each on its own laser.
-#[test]
-fn rings_whose_medians_swap_are_still_found() {
-    let profile = SensorProfile::builtin("semantickitti").unwrap();
-    let lasers = profile.lasers();
-    let (points, _) = synthetic_scan(&profile, 0, 118).unwrap();
-    let est = estimate(&points).unwrap();
-    assert_eq!(est.rings.len(), 64);
-    for (k, (ring, laser)) in est.rings.iter().zip(&lasers).enumerate() {
+/// Ring k of the estimate has laser k's elevation, to 0.02°.
+fn assert_each_ring_on_its_laser(est: &lidar_ood::rings::SensorEstimate, profile: &SensorProfile) {
+    for (k, (ring, laser)) in est.rings.iter().zip(profile.lasers()).enumerate() {
         assert!(
             (ring.elevation_deg - laser.elevation_deg).abs() <= 0.02,
             "ring {k}: θ {} against {}",
@@ -72,6 +67,18 @@ fn rings_whose_medians_swap_are_still_found() {
     }
 }
 
+/// Two adjacent lasers a tenth of a degree apart with different offsets can swap the medians of
+/// their turns (synthetic KITTI, seed 0, scan 118, found by the benchmark's 500 scans): the rings
+/// are still found, each on its own laser.
+#[test]
+fn rings_whose_medians_swap_are_still_found() {
+    let profile = SensorProfile::builtin("semantickitti").unwrap();
+    let (points, _) = synthetic_scan(&profile, 0, 118).unwrap();
+    let est = estimate(&points).unwrap();
+    assert_eq!(est.rings.len(), 64);
+    assert_each_ring_on_its_laser(&est, &profile);
+}
+
 /// An upper ring that sees only what stands in front (synthetic nuScenes, seed 11, scan 0: its
 /// top rings return 250-340 points, all ahead) ends its turn without crossing straight ahead
 /// again; its turn still ends where the next ring's starts, and every laser gets its own ring
@@ -79,7 +86,6 @@ fn rings_whose_medians_swap_are_still_found() {
 #[test]
 fn a_sparse_ring_ends_where_the_next_begins() {
     let profile = SensorProfile::builtin("nuscenes").unwrap();
-    let lasers = profile.lasers();
     let (points, _) = synthetic_scan(&profile, 11, 0).unwrap();
     let est = estimate(&points).unwrap();
     assert_eq!(est.source, RingSource::PointOrder);
@@ -89,14 +95,7 @@ fn a_sparse_ring_ends_where_the_next_begins() {
         "a sparse top ring: {:?}",
         est.rings[0]
     );
-    for (k, (ring, laser)) in est.rings.iter().zip(&lasers).enumerate() {
-        assert!(
-            (ring.elevation_deg - laser.elevation_deg).abs() <= 0.02,
-            "ring {k}: θ {} against {}",
-            ring.elevation_deg,
-            laser.elevation_deg
-        );
-    }
+    assert_each_ring_on_its_laser(&est, &profile);
 }
 
 /// SemanticPOSS's tag grid gives each point's row (its loaders do `proj[tags] = points`). With
@@ -152,24 +151,122 @@ fn rings_of_a_poss_scan_come_from_its_tag_grid() {
     assert!(e.contains("the tag grid marks"), "{e}");
 }
 
-/// A scan in neither order is refused, not guessed at.
+/// A fixed pseudo-random permutation of `n` (a stride permutation would keep a period of the
+/// firing order).
+fn permutation(n: usize) -> Vec<usize> {
+    use rand::seq::SliceRandom;
+    use rand::SeedableRng;
+    let mut order: Vec<usize> = (0..n).collect();
+    order.shuffle(&mut rand_chacha::ChaCha8Rng::seed_from_u64(n as u64));
+    order
+}
+
+fn shuffled<T: Copy>(v: &[T]) -> Vec<T> {
+    permutation(v.len()).into_iter().map(|i| v[i]).collect()
+}
+
+/// Of the points at least 2.5 m away, the share whose ring in `mixed` is the ring `ordered`
+/// gives the same point (`mixed` is `shuffled(points)`).
+fn same_ring_share(points: &[lidar_ood::io::Point], ordered: &[u16], mixed: &[u16]) -> f64 {
+    let order = permutation(points.len());
+    let far: Vec<usize> = (0..points.len())
+        .filter(|&i| {
+            let p = points[order[i]];
+            (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() >= 2.5
+        })
+        .collect();
+    let same = far
+        .iter()
+        .filter(|&&i| mixed[i] == ordered[order[i]])
+        .count();
+    same as f64 / far.len() as f64
+}
+
+/// Points in no known order (neither ring by ring nor firing by firing, no tag grid): the rings
+/// come from clustering the elevations, and they are the lasers' own: θ within 0.02°, h within
+/// 2 cm, the azimuth step, and every point beyond 2.5 m on the ring the stored order gives it.
 #[test]
-fn a_scan_in_no_known_order_is_refused() {
+fn rings_of_a_scan_in_no_known_order_come_from_its_elevations() {
+    for (sensor, beams) in SENSORS {
+        let profile = SensorProfile::builtin(sensor).unwrap();
+        let lasers = profile.lasers();
+        // Scans 0 and 1 of seed 3, and for KITTI's 64 rings the three of 540 where a ring was
+        // fitted between two before the fine peak (3/9) and uncrossing (3/24, 0/32) were added.
+        let mut scans = vec![(3, 0), (3, 1)];
+        if beams == 64 {
+            scans.extend([(3, 9), (3, 24), (0, 32)]);
+        }
+        for (seed, index) in scans {
+            let (points, _) = synthetic_scan(&profile, seed, index).unwrap();
+            let ordered = estimate(&points).unwrap();
+            let mixed = shuffled(&points);
+            let est = estimate_scan(&mixed, None, beams).unwrap();
+            assert_eq!(est.source, RingSource::ElevationClusters, "{sensor}");
+            assert_eq!(est.rings.len(), beams, "{sensor} scan {seed}/{index}");
+            let step = 360.0 / profile.azimuth_steps as f64;
+            for (k, (ring, laser)) in est.rings.iter().zip(&lasers).enumerate() {
+                assert!(
+                    (ring.elevation_deg - laser.elevation_deg).abs() <= 0.02
+                        && (ring.vertical_offset_m - laser.vertical_offset_m).abs() <= 0.02
+                        && (ring.azimuth_step_deg - step).abs() < 1e-3 * step,
+                    "{sensor} scan {seed}/{index} ring {k}: {ring:?} against {laser:?}"
+                );
+            }
+            let same = same_ring_share(&points, &ordered.ring_of, &est.ring_of);
+            assert!(
+                same >= 0.9999,
+                "{sensor} scan {seed}/{index}: {same} on the same ring"
+            );
+        }
+    }
     let profile = SensorProfile::builtin("nuscenes").unwrap();
     let (points, _) = synthetic_scan(&profile, 3, 0).unwrap();
-    let n = points.len();
-    let step = (7919..).find(|s| gcd(*s, n) == 1).unwrap();
-    let shuffled: Vec<_> = (0..n).map(|i| points[(i * step) % n]).collect();
-    let e = estimate(&shuffled).unwrap_err().to_string();
-    assert!(e.contains("rings cannot be recovered"), "{e}");
     assert!(estimate(&points[..500]).is_err(), "too few points");
 }
 
-fn gcd(a: usize, b: usize) -> usize {
-    if b == 0 {
-        a
-    } else {
-        gcd(b, a % b)
+/// Real scans, reordered. A raw KITTI scan (the object benchmark's, not motion-compensated)
+/// gets its 64 rings back from its elevations: the rings the point order gives, to 0.05°.
+/// Motion-compensated scans (SemanticKITTI's, nuScenes's sweeps) are refused by name: their
+/// rings bend with azimuth (nuScenes's lower rings by ±1°, almost their 1.33° spacing), so a
+/// ring's elevations are no single line and split into several too close to be separate
+/// lasers. Clusters are checked before they are used.
+#[test]
+fn real_scans_in_no_known_order() {
+    let Some(real) = common::real_data() else {
+        return;
+    };
+    let raw = real.join("kitti_object/training/velodyne/004139.bin");
+    let points = lidar_ood::io::read_scan(&raw).unwrap();
+    let ordered = estimate(&points).unwrap();
+    assert_eq!(ordered.source, RingSource::PointOrder);
+    let est = estimate_scan(&shuffled(&points), None, 64).unwrap();
+    assert_eq!(est.source, RingSource::ElevationClusters);
+    let same = same_ring_share(&points, &ordered.ring_of, &est.ring_of);
+    let worst = (est.rings.iter().zip(&ordered.rings))
+        .map(|(a, b)| (a.elevation_deg - b.elevation_deg).abs())
+        .fold(0.0, f64::max);
+    eprintln!("raw KITTI in no known order: {same} on the same ring, θ within {worst:.4}°");
+    assert!(same >= 0.999 && worst <= 0.05, "{same}, {worst}");
+    let kitti = real.join("semantickitti/sequences/00/velodyne/000000.bin");
+    let points = lidar_ood::io::read_scan(&kitti).unwrap();
+    let sweep = std::fs::read_dir(real.join("nuscenes/samples/LIDAR_TOP"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.to_string_lossy().ends_with(".pcd.bin"))
+        .expect("a sweep");
+    let raw = lidar_ood::io::read_nuscenes_sweep(&sweep).unwrap();
+    let sweep_points: Vec<lidar_ood::io::Point> =
+        raw.iter().map(|p| [p[0], p[1], p[2], p[3]]).collect();
+    for (what, points, beams) in [("KITTI", points, 64), ("nuScenes", sweep_points, 32)] {
+        let e = estimate_scan(&shuffled(&points), None, beams)
+            .map(|_| ())
+            .unwrap_err()
+            .to_string();
+        eprintln!("{what}: {e}");
+        assert!(
+            e.contains("rings cannot be recovered") || e.contains("where the sensor has"),
+            "{what}: {e}"
+        );
     }
 }
 

@@ -11,7 +11,10 @@
 //! counter-clockwise turn starting straight ahead (a ring starts where the azimuth crosses from
 //! negative to non-negative); nuScenes stores one firing of all 32 lasers after the other (point
 //! i is laser i mod 32), also after nuscenes2kitti, which drops the ring column but keeps the
-//! order.
+//! order. A scan in none of these orders has its rings found by clustering its elevations
+//! (`clusters`), checked before they are used.
+
+mod clusters;
 
 use crate::error::{Error, Result};
 use crate::io::Point;
@@ -63,6 +66,9 @@ pub enum RingSource {
     FiringOrder,
     /// The row of each point's cell in the scan's tag grid (SemanticPOSS).
     TagGrid,
+    /// Clusters of the points' elevations as lines el = θ + asin(h / R), for points in no
+    /// known order (`clusters`).
+    ElevationClusters,
 }
 
 /// A range-image grid stored beside a scan, as SemanticPOSS's `tag` files are: one byte per
@@ -165,14 +171,24 @@ pub(crate) fn median(v: &mut [f64]) -> Option<f64> {
 
 /// Estimate the sensor of a scan read from disk, with its tag file (SemanticPOSS: a grid of
 /// `rows` rows, the manifest sensor's beams) when it has one. A tag file that cannot be read or
-/// does not describe the scan is an error naming it.
+/// does not describe the scan is an error naming it; so are rings found by clustering
+/// elevations that are not `rows` many.
 pub fn estimate_scan(
     points: &[Point],
     tag: Option<&std::path::Path>,
     rows: usize,
 ) -> Result<SensorEstimate> {
     let Some(path) = tag else {
-        return estimate(points);
+        let est = estimate(points)?;
+        // Clusters are a guess that the sensor's beam count can confirm.
+        if est.source == RingSource::ElevationClusters && est.rings.len() != rows {
+            return Err(Error::usage(format!(
+                "the points are in no known ring order, and clustering their elevations found \
+                 {} rings where the sensor has {rows}",
+                est.rings.len()
+            )));
+        }
+        return Ok(est);
     };
     let cells = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let grid = TagGrid {
@@ -205,35 +221,32 @@ pub fn estimate_with(points: &[Point], grid: Option<TagGrid>) -> Result<SensorEs
     } else if let Some(r) = rings_by_firing_order(points) {
         (r, RingSource::FiringOrder)
     } else {
-        // Elevations alone do not separate rings: a laser 0.2 m off the origin moves a point
-        // 3 m away by 4°, more than the spacing of 64 rings.
-        return Err(Error::usage(
-            "the points are neither ring by ring (KITTI) nor firing by firing (nuScenes), and \
-             the scan has no tag grid (SemanticPOSS): the rings cannot be recovered",
-        ));
+        let r = clusters::rings_by_elevation(points).map_err(|why| {
+            Error::usage(format!(
+                "the points are neither ring by ring (KITTI) nor firing by firing (nuScenes), \
+                 and the scan has no tag grid (SemanticPOSS); {why}: the rings cannot be \
+                 recovered"
+            ))
+        })?;
+        (r, RingSource::ElevationClusters)
     };
     let n = ring_of.iter().map(|&r| r as usize + 1).max().unwrap_or(0);
     let mut members: Vec<Vec<usize>> = vec![Vec::new(); n];
     for (i, &r) in ring_of.iter().enumerate() {
         members[r as usize].push(i);
     }
-    let fits: Vec<Option<Fit>> = members.iter().map(|m| fit_ring(points, m, None)).collect();
-    // A ring whose points all lie at about one range (the lowest ones, on flat ground: there
-    // el and 1 / R are tied by the ground itself) cannot tell θ from h: it takes the median h
-    // of the rings that can, and only θ is fitted.
-    let mut hs: Vec<f64> = fits
-        .iter()
-        .flatten()
-        .filter(|f| f.conditioned)
-        .map(|f| f.h)
-        .collect();
-    let h0 = median(&mut hs).unwrap_or(0.0);
+    if source == RingSource::ElevationClusters {
+        // The azimuth grid reads a ring's returns in azimuth order, which every stored order
+        // but this one already is.
+        for m in &mut members {
+            let az: Vec<f64> = m.iter().map(|&i| azimuth_deg(&points[i])).collect();
+            let mut order: Vec<usize> = (0..m.len()).collect();
+            order.sort_by(|&a, &b| az[a].total_cmp(&az[b]).then(m[a].cmp(&m[b])));
+            *m = order.into_iter().map(|k| m[k]).collect();
+        }
+    }
     let mut rings = Vec::with_capacity(n);
-    for (m, fit) in members.iter().zip(fits) {
-        let fit = match fit {
-            Some(f) if f.conditioned => Some(f),
-            _ => fit_ring(points, m, Some(h0)),
-        };
+    for (m, fit) in members.iter().zip(fit_rings(points, &members)) {
         let Some(Fit {
             theta, h, residual, ..
         }) = fit
@@ -366,6 +379,24 @@ fn rank_by_median_elevation(points: &[Point], group_of: &[usize], groups: usize)
         rank[*g] = r as u16;
     }
     group_of.iter().map(|&g| rank[g]).collect()
+}
+
+/// Each ring's model (`members`: its points). A ring whose points all lie at about one range
+/// (the lowest ones, on flat ground: there el and 1 / R are tied by the ground itself) cannot
+/// tell θ from h: it takes the median h of the rings that can, and only θ is fitted.
+fn fit_rings(points: &[Point], members: &[Vec<usize>]) -> Vec<Option<Fit>> {
+    let fits: Vec<Option<Fit>> = members.iter().map(|m| fit_ring(points, m, None)).collect();
+    let mut hs: Vec<f64> = (fits.iter().flatten())
+        .filter(|f| f.conditioned)
+        .map(|f| f.h)
+        .collect();
+    let h0 = median(&mut hs).unwrap_or(0.0);
+    (members.iter().zip(fits))
+        .map(|(m, fit)| match fit {
+            Some(f) if f.conditioned => Some(f),
+            _ => fit_ring(points, m, Some(h0)),
+        })
+        .collect()
 }
 
 /// A ring's fitted beam model.
