@@ -33,6 +33,9 @@ pub struct DatasetFidelity {
     pub density_ratio: Option<f64>,
     /// (object, ring) pairs the density is the median of.
     pub density_pairs: usize,
+    /// The ring residuals again with each base scan's sweep motion modelled
+    /// (`rings::sweep_motion`), where it could be fitted: real points, object points.
+    pub moving_residual_deg: Option<[f64; 2]>,
 }
 
 /// Degrees, in fixed point down to a thousandth and in exponent form below (exact sensors).
@@ -66,6 +69,14 @@ impl std::fmt::Display for DatasetFidelity {
             write!(f, " ({:.2}x)", self.residual_ratio)?;
         }
         writeln!(f)?;
+        if let Some([real, object]) = self.moving_residual_deg {
+            writeln!(
+                f,
+                "  with the sweeps' motion modelled: real points {}, object points {}",
+                degrees(real),
+                degrees(object)
+            )?;
+        }
         match self.density_ratio {
             Some(d) => writeln!(
                 f,
@@ -91,6 +102,7 @@ pub fn measure(base: &Path, dataset: &Path) -> Result<DatasetFidelity> {
         .map(|s| (s.key(), s))
         .collect();
     let (mut real, mut object, mut density) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut real_moving, mut object_moving) = (Vec::new(), Vec::new());
     let mut scans = 0;
     for line in read_insertions(dataset)? {
         if line.objects.is_empty() {
@@ -132,6 +144,19 @@ pub fn measure(base: &Path, dataset: &Path) -> Result<DatasetFidelity> {
                 .map(|p| sensor.residual_deg(p)),
         );
         density.extend(sensor.density_ratios(&base_points, &slices));
+        if let Some(motion) = crate::rings::sweep_motion(&base_points, &sensor) {
+            real_moving.extend(
+                (kept.iter())
+                    .filter(|p| crate::rings::compared(p))
+                    .map(|p| motion.residual_deg(p)),
+            );
+            object_moving.extend(
+                slices
+                    .iter()
+                    .flat_map(|o| o.iter())
+                    .map(|p| motion.residual_deg(p)),
+            );
+        }
         scans += 1;
     }
     let object_points = object.len();
@@ -148,5 +173,9 @@ pub fn measure(base: &Path, dataset: &Path) -> Result<DatasetFidelity> {
         residual_ratio: object_residual_deg / real_residual_deg,
         density_pairs: density.len(),
         density_ratio: median(&mut density),
+        moving_residual_deg: match (median(&mut real_moving), median(&mut object_moving)) {
+            (Some(r), Some(o)) => Some([r, o]),
+            _ => None,
+        },
     })
 }

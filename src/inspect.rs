@@ -50,6 +50,8 @@ pub struct SensorSummary {
     /// Median over rings.
     pub azimuth_step_deg: f64,
     pub median_residual_deg: f64,
+    /// How the sensor moved over the sweep (`rings::sweep_motion`), when it can be fitted.
+    pub motion: Option<Box<crate::rings::SweepMotion>>,
 }
 
 impl SensorSummary {
@@ -82,6 +84,7 @@ impl SensorSummary {
             ],
             azimuth_step_deg: median(rings.iter().map(|r| r.azimuth_step_deg).collect()),
             median_residual_deg: median(rings.iter().map(|r| r.median_residual_deg).collect()),
+            motion: crate::rings::sweep_motion(points, &est).map(Box::new),
         })
     }
 }
@@ -343,6 +346,16 @@ impl fmt::Display for Summary {
                     )?,
                     (None, Some(why)) => writeln!(f, "sensor      not recovered: {why}")?,
                     (None, None) => {}
+                }
+                if let Some(m) = s.sensor.as_ref().and_then(|e| e.motion.as_ref()) {
+                    writeln!(
+                        f,
+                        "motion      {:.3} m over the sweep (from {:.0} deg), ring residual {:.4} deg with it, {:.4} deg without (median)",
+                        m.distance_m(),
+                        m.cut_deg,
+                        m.residual_deg,
+                        m.static_residual_deg
+                    )?;
                 }
                 if let Some(l) = &s.labels {
                     write!(f, "{}", LabelsDisplay(l))?;

@@ -435,6 +435,15 @@ fn inspect_prints_scan_mesh_and_dataset_summaries() {
     assert_eq!(nus["sensor"]["rings"], 32);
     assert_eq!(nus["sensor"]["source"], "firing-order");
     assert!(out.contains("sensor      64 rings (point-order)"), "{out}");
+    // The car moved 0.81 m during the sweep, and that is most of the rings' scatter.
+    let m = &json["sensor"]["motion"];
+    let (dx, dy) = (
+        m["per_turn_m"][0].as_f64().unwrap(),
+        m["per_turn_m"][1].as_f64().unwrap(),
+    );
+    assert!((0.6..1.1).contains(&dx.hypot(dy)), "{m}");
+    assert!(m["residual_deg"].as_f64().unwrap() < 0.2 * m["static_residual_deg"].as_f64().unwrap());
+    assert!(out.contains("motion      0.8"), "{out}");
     // A scan in no ring order says why.
     let dir = tempfile::tempdir().unwrap();
     let mut pts = lidar_ood::io::read_scan(&scan).unwrap();

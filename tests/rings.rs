@@ -7,6 +7,16 @@ mod common;
 use lidar_ood::rings::{estimate, estimate_scan, estimate_with, RingSource, TagGrid};
 use lidar_ood::synth::{synthetic_scan, synthetic_scan_grid, SensorProfile};
 
+/// The real nuScenes sweep of `../shared` (x, y, z, intensity, ring per point).
+fn real_nuscenes_sweep(real: &std::path::Path) -> Vec<[f32; 5]> {
+    let sweep = std::fs::read_dir(real.join("nuscenes/samples/LIDAR_TOP"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.to_string_lossy().ends_with(".pcd.bin"))
+        .expect("a sweep");
+    lidar_ood::io::read_nuscenes_sweep(&sweep).unwrap()
+}
+
 /// The built-in synthetic sensors and their beams.
 const SENSORS: [(&str, usize); 3] = [
     ("semantickitti", 64),
@@ -249,12 +259,7 @@ fn real_scans_in_no_known_order() {
     assert!(same >= 0.999 && worst <= 0.05, "{same}, {worst}");
     let kitti = real.join("semantickitti/sequences/00/velodyne/000000.bin");
     let points = lidar_ood::io::read_scan(&kitti).unwrap();
-    let sweep = std::fs::read_dir(real.join("nuscenes/samples/LIDAR_TOP"))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .find(|p| p.to_string_lossy().ends_with(".pcd.bin"))
-        .expect("a sweep");
-    let raw = lidar_ood::io::read_nuscenes_sweep(&sweep).unwrap();
+    let raw = real_nuscenes_sweep(&real);
     let sweep_points: Vec<lidar_ood::io::Point> =
         raw.iter().map(|p| [p[0], p[1], p[2], p[3]]).collect();
     for (what, points, beams) in [("KITTI", points, 64), ("nuScenes", sweep_points, 32)] {
@@ -318,13 +323,7 @@ fn real_nuscenes_sweep_rings_come_from_the_firing_order() {
     let Some(real) = common::real_data() else {
         return;
     };
-    let dir = real.join("nuscenes/samples/LIDAR_TOP");
-    let sweep = std::fs::read_dir(&dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .find(|p| p.to_string_lossy().ends_with(".pcd.bin"))
-        .expect("a sweep");
-    let raw = lidar_ood::io::read_nuscenes_sweep(&sweep).unwrap();
+    let raw = real_nuscenes_sweep(&real);
     let points: Vec<lidar_ood::io::Point> = raw.iter().map(|p| [p[0], p[1], p[2], p[3]]).collect();
     let est = estimate(&points).unwrap();
     assert_eq!(est.source, RingSource::FiringOrder);
@@ -413,4 +412,79 @@ fn implausible_azimuth_steps_are_refused() {
         .collect();
     let e = estimate(&squeezed).map(|_| ()).unwrap_err().to_string();
     assert!(e.contains("azimuth step"), "{e}");
+}
+
+/// A synthetic sweep taken while the sensor moved: each point seen from where the sensor was
+/// at its firing (0.6 m over the turn, starting at the back), stored in one frame as the
+/// datasets do. The motion is recovered, and it explains the rings' bend.
+#[test]
+fn the_sweep_motion_of_a_moving_sensor_is_recovered() {
+    let profile = SensorProfile::builtin("semantickitti").unwrap();
+    let (points, _) = synthetic_scan(&profile, 3, 0).unwrap();
+    let (start, per_turn) = ([-0.3, 0.05], [0.6, -0.1]);
+    let moved: Vec<lidar_ood::io::Point> = points
+        .iter()
+        .map(|p| {
+            let a = (p[1] as f64).atan2(p[0] as f64).to_degrees();
+            let t = (a + 180.0).rem_euclid(360.0) / 360.0;
+            let o = [start[0] + t * per_turn[0], start[1] + t * per_turn[1]];
+            [p[0] + o[0] as f32, p[1] + o[1] as f32, p[2], p[3]]
+        })
+        .collect();
+    let still = lidar_ood::rings::sweep_motion(&points, &estimate(&points).unwrap()).unwrap();
+    eprintln!("still: {still:?}");
+    assert!(still.distance_m() < 0.01, "{still:?}");
+    let est = estimate(&moved).unwrap();
+    assert_eq!(est.rings.len(), 64);
+    let m = lidar_ood::rings::sweep_motion(&moved, &est).unwrap();
+    eprintln!("moving: {m:?}");
+    assert!(m.cut_deg.abs() >= 165.0, "{m:?}");
+    for k in 0..2 {
+        assert!((m.per_turn_m[k] - per_turn[k]).abs() < 0.01, "{m:?}");
+        assert!((m.start_m[k] - start[k]).abs() < 0.01, "{m:?}");
+    }
+    assert!(m.residual_deg < 0.02 * m.static_residual_deg, "{m:?}");
+    // Every point is on a beam of the moving sensor, not of a still one.
+    let mut moving: Vec<f64> = (moved.iter())
+        .filter(|p| (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt() >= 2.5)
+        .map(|p| m.residual_deg(p))
+        .collect();
+    moving.sort_by(f64::total_cmp);
+    let median = moving[moving.len() / 2];
+    assert!(median < 0.001, "median {median}°");
+}
+
+/// The real sweeps: SemanticKITTI's two consecutive scans moved 0.81 m over their turn (8.1 m/s
+/// at 10 Hz) and agree with each other, nuScenes's sweep 0.42 m (8.4 m/s at 20 Hz); modelling
+/// it leaves a fifth or less of the rings' scatter (0.006° of 0.067°, 0.009° of 0.066°). The
+/// raw KITTI scan did not move.
+#[test]
+fn real_sweeps_bend_their_rings_by_the_sensor_motion() {
+    let Some(real) = common::real_data() else {
+        return;
+    };
+    let motion = |points: &[lidar_ood::io::Point]| {
+        let m = lidar_ood::rings::sweep_motion(points, &estimate(points).unwrap()).unwrap();
+        eprintln!("{m:?}");
+        m
+    };
+    let kitti = real.join("semantickitti/sequences/00/velodyne");
+    let a = motion(&lidar_ood::io::read_scan(&kitti.join("000000.bin")).unwrap());
+    let b = motion(&lidar_ood::io::read_scan(&kitti.join("000001.bin")).unwrap());
+    for m in [&a, &b] {
+        assert!((0.6..=1.1).contains(&m.distance_m()), "{m:?}");
+        assert!(m.residual_deg < 0.2 * m.static_residual_deg, "{m:?}");
+    }
+    assert!(
+        (a.distance_m() - b.distance_m()).abs() < 0.05,
+        "{a:?} {b:?}"
+    );
+    let raw = real_nuscenes_sweep(&real);
+    let points: Vec<lidar_ood::io::Point> = raw.iter().map(|p| [p[0], p[1], p[2], p[3]]).collect();
+    let n = motion(&points);
+    assert!((0.2..=0.5).contains(&n.distance_m()), "{n:?}");
+    assert!(n.residual_deg < 0.3 * n.static_residual_deg, "{n:?}");
+    let raw_kitti = real.join("kitti_object/training/velodyne/004139.bin");
+    let r = motion(&lidar_ood::io::read_scan(&raw_kitti).unwrap());
+    assert!(r.distance_m() < 0.01, "{r:?}");
 }

@@ -15,6 +15,9 @@
 //! (`clusters`), checked before they are used.
 
 mod clusters;
+mod motion;
+
+pub use motion::{sweep_motion, SweepMotion};
 
 use crate::error::{Error, Result};
 use crate::io::Point;
@@ -125,6 +128,12 @@ fn elevation_deg(p: &Point) -> f64 {
     atan2(z, hypot(x, y)).to_degrees()
 }
 
+/// Whether a real point is among those object points are compared with: 4-50 m away.
+pub(crate) fn compared(p: &Point) -> bool {
+    (4.0..=50.0).contains(&range_m(p))
+}
+
+/// A point's distance from the origin, m.
 fn range_m(p: &Point) -> f64 {
     let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
     (x * x + y * y + z * z).sqrt()
@@ -594,7 +603,7 @@ impl SensorEstimate {
     /// Ring residuals of the real points 4-50 m away (the ones objects are compared with).
     pub fn real_residuals_deg(&self, real: &[Point]) -> Vec<f64> {
         real.iter()
-            .filter(|p| (4.0..=50.0).contains(&range_m(p)))
+            .filter(|p| compared(p))
             .map(|p| self.residual_deg(p))
             .collect()
     }

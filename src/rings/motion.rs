@@ -1,0 +1,304 @@
+//! How the sensor moved during its sweep, as far as the rings tell.
+//!
+//! A spinning LiDAR fires its lasers over a whole turn (0.1 s for KITTI's HDL-64E, 0.05 s for
+//! nuScenes's HDL-32E) while the car moves, and datasets store the points in one frame: each
+//! firing was seen from where the sensor was at its time. Seen from the frame's origin instead,
+//! a ring is then no longer one line el = θ + asin(h / R): it bends with azimuth, by as much as
+//! ±1° on nuScenes's lower rings, whose points are 5 m away. The motion is modelled as the
+//! sensor's horizontal position moving linearly over the turn: o(φ) = start + τ(φ) per_turn,
+//! τ the fraction of the turn since the azimuth `cut` where time wraps (either direction of
+//! spin: the other one is the same line run backwards). Seen from o(φ), a point's elevation
+//! is, to first order, its elevation from the origin plus g · o(φ), g = z (x, y) / (R² d), so
+//! the rings' θ_k, h_k and the four motion numbers are one linear least-squares problem
+//! (the rings' own unknowns eliminated per ring), robust by iterated Huber weights, for each
+//! cut on a 15° grid; the best cut is kept.
+//!
+//! This measures; the `raycast` mode does not use it yet: its beams are the static models.
+
+use super::{range_m, SensorEstimate};
+use crate::io::Point;
+use crate::math::{atan2, hypot};
+
+/// Points per ring the motion is fitted on (evenly spaced over the ring), beyond this range.
+const POINTS_PER_RING: usize = 128;
+const MIN_RANGE_M: f64 = 2.5;
+const CUT_STEP_DEG: f64 = 15.0;
+const HUBER_PASSES: usize = 6;
+/// Fits from the points seen from the motion found so far.
+const REFINE_PASSES: usize = 3;
+
+/// The sweep's motion, and how much of the rings' scatter it explains.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SweepMotion {
+    /// The azimuth where the turn starts (where time wraps), degrees.
+    pub cut_deg: f64,
+    /// The sensor's horizontal position at the cut, in the scan's frame, m.
+    pub start_m: [f64; 2],
+    /// Its horizontal displacement over the turn, m.
+    pub per_turn_m: [f64; 2],
+    /// Median |el − model| of the fitted points with the motion modelled, degrees.
+    pub residual_deg: f64,
+    /// The same with the sensor held still (the rings' static models refitted on the same
+    /// points), degrees.
+    pub static_residual_deg: f64,
+    /// Per ring, (θ rad, h m) of el = θ + h / R seen from where the sensor was.
+    #[serde(skip)]
+    pub rings: Vec<[f64; 2]>,
+}
+
+impl SweepMotion {
+    /// How far the sensor moved over the turn, m.
+    pub fn distance_m(&self) -> f64 {
+        hypot(self.per_turn_m[0], self.per_turn_m[1])
+    }
+
+    /// |el − model| of a point to the nearest ring, seen from where the sensor was at the
+    /// point's azimuth, degrees: how far off the moving sensor's beams it lies.
+    pub fn residual_deg(&self, p: &Point) -> f64 {
+        let motion = [
+            self.start_m[0],
+            self.start_m[1],
+            self.per_turn_m[0],
+            self.per_turn_m[1],
+        ];
+        let s = &samples_from(
+            std::slice::from_ref(p),
+            &[(0, 0)],
+            Some((self.cut_deg, motion)),
+        )[0];
+        self.rings
+            .iter()
+            .map(|[theta, h]| (s.el - theta - h * s.u).abs())
+            .fold(f64::INFINITY, f64::min)
+            .to_degrees()
+    }
+}
+
+/// One fitted point: its ring, elevation (rad), 1 / R, motion gradient g and turn angle φ.
+struct Sample {
+    ring: usize,
+    el: f64,
+    u: f64,
+    g: [f64; 2],
+    azimuth_deg: f64,
+}
+
+/// The motion of the sweep `points` whose rings are `est`; None with too few points to tell.
+pub fn sweep_motion(points: &[Point], est: &SensorEstimate) -> Option<SweepMotion> {
+    let rings = est.rings.len();
+    let mut members: Vec<Vec<usize>> = vec![Vec::new(); rings];
+    for (i, &r) in est.ring_of.iter().enumerate() {
+        if range_m(&points[i]) >= MIN_RANGE_M {
+            members[r as usize].push(i);
+        }
+    }
+    let mut chosen: Vec<(usize, usize)> = Vec::new(); // (ring, point)
+    for (ring, m) in members.iter().enumerate() {
+        let stride = m.len().div_ceil(POINTS_PER_RING).max(1);
+        chosen.extend(m.iter().step_by(stride).map(|&i| (ring, i)));
+    }
+    if chosen.len() < 300 {
+        return None;
+    }
+    let still = fit(&samples_from(points, &chosen, None), rings, None).residual;
+    // The cut on its grid, with the first-order fit from the origin.
+    let first = samples_from(points, &chosen, None);
+    let mut best: Option<(f64, [f64; 4], f64)> = None;
+    for k in 0..(360.0 / CUT_STEP_DEG) as usize {
+        let cut = -180.0 + CUT_STEP_DEG * k as f64;
+        let found = fit(&first, rings, Some(cut));
+        if best.is_none_or(|b| found.residual < b.2) {
+            best = Some((cut, found.q, found.residual));
+        }
+    }
+    let (cut, q, _) = best?;
+    // el from the origin = el from o(φ) − g · o(φ): the fitted coefficients are −o. The
+    // first-order answer is refined by seeing the points from it and fitting what is left.
+    let mut motion = [-q[0], -q[1], -q[2], -q[3]];
+    for _ in 0..REFINE_PASSES {
+        let seen = samples_from(points, &chosen, Some((cut, motion)));
+        let dq = fit(&seen, rings, Some(cut)).q;
+        for (m, d) in motion.iter_mut().zip(dq) {
+            *m -= d;
+        }
+    }
+    // The rings' models seen from where the sensor was.
+    let seen = fit(
+        &samples_from(points, &chosen, Some((cut, motion))),
+        rings,
+        None,
+    );
+    Some(SweepMotion {
+        cut_deg: cut,
+        start_m: [motion[0], motion[1]],
+        per_turn_m: [motion[2], motion[3]],
+        residual_deg: seen.residual.to_degrees(),
+        static_residual_deg: still.to_degrees(),
+        rings: seen.rings,
+    })
+}
+
+/// The sensor's horizontal position at azimuth `a` (degrees) under `motion` (start, per turn).
+fn position(a: f64, cut: f64, motion: [f64; 4]) -> [f64; 2] {
+    let t = turn_fraction(a, cut);
+    [motion[0] + t * motion[2], motion[1] + t * motion[3]]
+}
+
+/// The chosen (ring, point) pairs as fitted samples, seen from the origin or, with `from`
+/// (cut, motion), from where the sensor was at each point's azimuth.
+fn samples_from(
+    points: &[Point],
+    chosen: &[(usize, usize)],
+    from: Option<(f64, [f64; 4])>,
+) -> Vec<Sample> {
+    chosen
+        .iter()
+        .map(|&(ring, i)| {
+            let p = &points[i];
+            let (mut x, mut y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
+            let azimuth_deg = atan2(y, x).to_degrees();
+            if let Some((cut, motion)) = from {
+                let o = position(azimuth_deg, cut, motion);
+                x -= o[0];
+                y -= o[1];
+            }
+            let d = hypot(x, y);
+            let r2 = d * d + z * z;
+            Sample {
+                ring,
+                el: atan2(z, d),
+                u: 1.0 / r2.sqrt(),
+                g: [z * x / (r2 * d), z * y / (r2 * d)],
+                azimuth_deg,
+            }
+        })
+        .collect()
+}
+
+/// The fraction of the turn since `cut` at azimuth `a` (degrees).
+fn turn_fraction(a: f64, cut: f64) -> f64 {
+    (a - cut).rem_euclid(360.0) / 360.0
+}
+
+/// Robust least squares of el = θ_k + h_k u + f · q, f = (g, τ g) (no motion terms without a
+/// cut): q (the motion's start and per-turn displacement, negated) and the median |residual|
+/// (rad).
+fn fit(samples: &[Sample], rings: usize, cut: Option<f64>) -> Fitted {
+    let features = |s: &Sample| -> [f64; 4] {
+        match cut {
+            Some(c) => {
+                let t = turn_fraction(s.azimuth_deg, c);
+                [s.g[0], s.g[1], t * s.g[0], t * s.g[1]]
+            }
+            None => [0.0; 4],
+        }
+    };
+    let f: Vec<[f64; 4]> = samples.iter().map(features).collect();
+    let mut w = vec![1.0; samples.len()];
+    let mut q = [0.0; 4];
+    let mut residuals = vec![0.0; samples.len()];
+    let mut ring_models = Vec::new();
+    for _ in 0..HUBER_PASSES {
+        // Per ring, the weighted means and the 1 / R column, to take θ_k and h_k out of the
+        // rest: each column is replaced by its residual on (1, u) within the ring.
+        let mut sums = vec![[0.0f64; 4]; rings]; // w, w u, w u², (unused)
+        for (s, &wi) in samples.iter().zip(&w) {
+            let a = &mut sums[s.ring];
+            a[0] += wi;
+            a[1] += wi * s.u;
+            a[2] += wi * s.u * s.u;
+        }
+        // Per ring, the weighted least squares of a per-sample value v on (1, u).
+        let coefs = |v: &dyn Fn(usize) -> f64| -> Vec<[f64; 2]> {
+            let mut b = vec![[0.0f64; 2]; rings];
+            for (i, s) in samples.iter().enumerate() {
+                b[s.ring][0] += w[i] * v(i);
+                b[s.ring][1] += w[i] * s.u * v(i);
+            }
+            (0..rings)
+                .map(|k| {
+                    let [n, su, suu, _] = sums[k];
+                    let det = n * suu - su * su;
+                    if det.abs() < 1e-300 {
+                        return [if n > 0.0 { b[k][0] / n } else { 0.0 }, 0.0];
+                    }
+                    [
+                        (suu * b[k][0] - su * b[k][1]) / det,
+                        (n * b[k][1] - su * b[k][0]) / det,
+                    ]
+                })
+                .collect()
+        };
+        // The fitted part of v.
+        let project = |v: &dyn Fn(usize) -> f64| -> Vec<f64> {
+            let coef = coefs(v);
+            samples
+                .iter()
+                .map(|s| coef[s.ring][0] + coef[s.ring][1] * s.u)
+                .collect()
+        };
+        let el_fit = project(&|i| samples[i].el);
+        let e: Vec<f64> = (0..samples.len())
+            .map(|i| samples[i].el - el_fit[i])
+            .collect();
+        if cut.is_some() {
+            let cols: Vec<Vec<f64>> = (0..4)
+                .map(|c| {
+                    let fit_c = project(&|i| f[i][c]);
+                    (0..samples.len()).map(|i| f[i][c] - fit_c[i]).collect()
+                })
+                .collect();
+            let mut ata = nalgebra::Matrix4::<f64>::zeros();
+            let mut atb = nalgebra::Vector4::<f64>::zeros();
+            for i in 0..samples.len() {
+                for r in 0..4 {
+                    atb[r] += w[i] * cols[r][i] * e[i];
+                    for c in 0..4 {
+                        ata[(r, c)] += w[i] * cols[r][i] * cols[c][i];
+                    }
+                }
+            }
+            if let Some(sol) = ata.lu().solve(&atb) {
+                q = [sol[0], sol[1], sol[2], sol[3]];
+            }
+            for i in 0..samples.len() {
+                residuals[i] = e[i] - (0..4).map(|c| cols[c][i] * q[c]).sum::<f64>();
+            }
+        } else {
+            residuals.copy_from_slice(&e);
+        }
+        ring_models = coefs(&|i| samples[i].el - (0..4).map(|c| f[i][c] * q[c]).sum::<f64>());
+        let mut abs: Vec<f64> = residuals.iter().map(|r| r.abs()).collect();
+        let mad = super::median(&mut abs).unwrap_or(0.0);
+        let c = (1.345 * 1.4826 * mad).max(1e-9);
+        for (wi, r) in w.iter_mut().zip(&residuals) {
+            *wi = if r.abs() <= c { 1.0 } else { c / r.abs() };
+        }
+    }
+    let mut abs: Vec<f64> = residuals.iter().map(|r| r.abs()).collect();
+    Fitted {
+        q,
+        residual: super::median(&mut abs).unwrap_or(f64::NAN),
+        rings: ring_models,
+    }
+}
+
+/// What `fit` found: the motion terms, the median |residual| (rad) and per ring (θ rad, h m).
+struct Fitted {
+    q: [f64; 4],
+    residual: f64,
+    rings: Vec<[f64; 2]>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_turn_starts_at_the_cut() {
+        assert_eq!(turn_fraction(-180.0, -180.0), 0.0);
+        assert_eq!(turn_fraction(0.0, -180.0), 0.5);
+        assert!((turn_fraction(179.0, 180.0) - 359.0 / 360.0).abs() < 1e-12);
+        assert_eq!(turn_fraction(90.0, 90.0), 0.0);
+    }
+}
