@@ -107,7 +107,8 @@ pub(super) fn rings_by_elevation(points: &[Point]) -> Result<Vec<u16>, String> {
         if apart < SEPARATION * spread {
             return Err(format!(
                 "clustering the elevations found {} rings, but rings {k} and {} are {apart:.3}° \
-                 apart at 10 m with points {spread:.3}° off their models: not separate lasers",
+                 apart at 10 m with points {spread:.3}° off their models: not separate lasers \
+                 (the rings of a scan taken while the car moved bend with azimuth)",
                 lines.len(),
                 k + 1
             ));

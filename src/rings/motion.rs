@@ -74,7 +74,7 @@ impl SweepMotion {
     }
 }
 
-/// One fitted point: its ring, elevation (rad), 1 / R, motion gradient g and turn angle φ.
+/// One fitted point: its ring, elevation (rad), 1 / R, motion gradient g and azimuth.
 struct Sample {
     ring: usize,
     el: f64,
@@ -100,9 +100,9 @@ pub fn sweep_motion(points: &[Point], est: &SensorEstimate) -> Option<SweepMotio
     if chosen.len() < 300 {
         return None;
     }
-    let still = fit(&samples_from(points, &chosen, None), rings, None).residual;
     // The cut on its grid, with the first-order fit from the origin.
     let first = samples_from(points, &chosen, None);
+    let still = fit(&first, rings, None).residual;
     let mut best: Option<(f64, [f64; 4], f64)> = None;
     for k in 0..(360.0 / CUT_STEP_DEG) as usize {
         let cut = -180.0 + CUT_STEP_DEG * k as f64;
