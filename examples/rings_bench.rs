@@ -1,6 +1,8 @@
 //! Speed of the sensor estimate (`rings::estimate`) per scan, by where the rings come from:
 //! the stored order (KITTI's turns, nuScenes's firings) against the same scans shuffled, whose
-//! rings are clustered from their elevations. Synthetic scans of the three built-in sensors:
+//! rings are clustered from their elevations, and the sweep's motion fit (`sweep_motion`,
+//! which `raycast-moving` runs per scan with objects). Synthetic scans of the three built-in
+//! sensors, and with `--real DIR` the real scans of `../shared/data/real`:
 //!
 //!     cargo run --release --example rings_bench -- --scans 20
 
@@ -16,12 +18,15 @@ struct Args {
     /// Synthetic scans per sensor.
     #[arg(long, default_value_t = 20)]
     scans: usize,
+    /// The real sample data (`../shared/data/real`).
+    #[arg(long)]
+    real: Option<std::path::PathBuf>,
 }
 
 fn main() {
     let args = <Args as clap::Parser>::parse();
-    println!("| sensor | stored order | ms/scan | shuffled: clustered | ms/scan |");
-    println!("|---|---|---|---|---|");
+    println!("| sensor | stored order | ms/scan | shuffled: clustered | ms/scan | sweep motion ms/scan |");
+    println!("|---|---|---|---|---|---|");
     for sensor in ["semantickitti", "semanticposs", "nuscenes"] {
         let profile = SensorProfile::builtin(sensor).expect("a built-in sensor");
         let scans: Vec<_> = (0..args.scans)
@@ -49,9 +54,35 @@ fn main() {
         let (ordered_ms, _) = time(&scans);
         let (shuffled_ms, clustered) = time(&shuffled);
         println!(
-            "| {sensor} | {} scans | {ordered_ms:.1} | {clustered} of {} | {shuffled_ms:.1} |",
+            "| {sensor} | {} scans | {ordered_ms:.1} | {clustered} of {} | {shuffled_ms:.1} | {:.1} |",
             scans.len(),
-            shuffled.len()
+            shuffled.len(),
+            motion_ms(&scans)
         );
     }
+    if let Some(real) = args.real {
+        for (what, file) in [
+            (
+                "real SemanticKITTI",
+                "semantickitti/sequences/00/velodyne/000000.bin",
+            ),
+            (
+                "real raw KITTI",
+                "kitti_object/training/velodyne/004139.bin",
+            ),
+        ] {
+            let points = lidar_ood::io::read_scan(&real.join(file)).expect("a real scan");
+            println!("| {what} | 1 scan | | | | {:.1} |", motion_ms(&[points]));
+        }
+    }
+}
+
+/// The sweep motion fit per scan, milliseconds (the estimate it needs not counted).
+fn motion_ms(scans: &[Vec<lidar_ood::io::Point>]) -> f64 {
+    let estimates: Vec<_> = scans.iter().map(|p| estimate(p).expect("rings")).collect();
+    let t = Instant::now();
+    for (p, e) in scans.iter().zip(&estimates) {
+        std::hint::black_box(lidar_ood::rings::sweep_motion(p, e));
+    }
+    1e3 * t.elapsed().as_secs_f64() / scans.len() as f64
 }

@@ -61,6 +61,8 @@ pub enum BaseLayout {
 pub enum SamplingMode {
     RangeImage,
     Raycast,
+    /// `raycast` from where the sensor was at each firing (`rings::sweep_motion`).
+    RaycastMoving,
 }
 
 impl SamplingMode {
@@ -69,6 +71,7 @@ impl SamplingMode {
         match self {
             SamplingMode::RangeImage => "range-image",
             SamplingMode::Raycast => "raycast",
+            SamplingMode::RaycastMoving => "raycast-moving",
         }
     }
 }
@@ -76,10 +79,14 @@ impl SamplingMode {
 impl std::str::FromStr for SamplingMode {
     type Err = String;
     fn from_str(s: &str) -> std::result::Result<Self, String> {
-        [SamplingMode::RangeImage, SamplingMode::Raycast]
-            .into_iter()
+        let modes = [
+            SamplingMode::RangeImage,
+            SamplingMode::Raycast,
+            SamplingMode::RaycastMoving,
+        ];
+        (modes.into_iter())
             .find(|m| m.as_str() == s)
-            .ok_or_else(|| format!("{s:?}: expected range-image or raycast"))
+            .ok_or_else(|| format!("{s:?}: expected range-image, raycast or raycast-moving"))
     }
 }
 

@@ -43,6 +43,19 @@ fn assert_follows_the_beams(f: &DatasetFidelity, what: &str) {
     );
 }
 
+/// The moving mode's acceptance: seen from where the sensor was at each firing, object points
+/// as near the rings as the real points (1.1x, above float32 rounding), as dense on a ring.
+fn assert_follows_the_moving_beams(f: &DatasetFidelity, what: &str) {
+    let [real, object] = f.moving_residual_deg.expect("the sweep's motion fitted");
+    assert!(f.object_points >= 100, "{what}: {f}");
+    assert!(
+        object <= 1.1 * real + FLOAT32_FLOOR_DEG,
+        "{what}: object points {object:.4}° off the moving sensor's rings, real points {real:.4}°"
+    );
+    let d = f.density_ratio.expect("objects cover rings");
+    assert!((0.8..=1.25).contains(&d), "{what}: object density {d:.2}x");
+}
+
 fn synthetic_base(root: &Path, sensor: &str, scans: usize) -> PathBuf {
     let base = root.join(format!("base-{sensor}"));
     write_synthetic_base(&base, sensor, scans);
@@ -52,10 +65,25 @@ fn synthetic_base(root: &Path, sensor: &str, scans: usize) -> PathBuf {
 /// Per object point: its ring (the nearest model) and native cell, against the base scan's
 /// sensor. Checks what the mode promises of every scan: each object point on a beam, one per
 /// cell, every removed base point in an object's cell and behind it, no kept base point in one.
-fn check_native_scan(base_scan: &Path, out: (&Path, &Path), anomaly: u16) -> usize {
-    let base = read_scan(base_scan).unwrap();
-    let sensor = estimate(&base).unwrap();
-    let (points, labels) = read_labeled_scan(out.0, out.1).unwrap();
+/// `moving` (`raycast-moving`): all of it seen from where the sensor was at each firing, when
+/// the sweep's motion explains the rings.
+fn check_native_scan(base_scan: &Path, out: (&Path, &Path), anomaly: u16, moving: bool) -> usize {
+    let stored = read_scan(base_scan).unwrap();
+    let still = estimate(&stored).unwrap();
+    let motion = moving
+        .then(|| lidar_ood::rings::sweep_motion(&stored, &still))
+        .flatten()
+        .filter(|m| m.explains_the_rings());
+    let seen = |p: &Point| motion.as_ref().map_or(*p, |m| m.seen_from_sensor(p));
+    let base: Vec<Point> = stored.iter().map(seen).collect();
+    let sensor = match &motion {
+        Some(_) => {
+            lidar_ood::rings::estimate_on_rings(&base, still.ring_of.clone(), still.source).unwrap()
+        }
+        None => still,
+    };
+    let (stored_out, labels) = read_labeled_scan(out.0, out.1).unwrap();
+    let points: Vec<Point> = stored_out.iter().map(seen).collect();
     let range = |p: &Point| {
         let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
         (x * x + y * y + z * z).sqrt()
@@ -87,7 +115,7 @@ fn check_native_scan(base_scan: &Path, out: (&Path, &Path), anomaly: u16) -> usi
         );
     }
     // The kept base points are the base points in order, so a merge finds the removed ones.
-    let kept: BTreeSet<[u32; 4]> = points
+    let kept: BTreeSet<[u32; 4]> = stored_out
         .iter()
         .zip(&labels)
         .filter(|(_, l)| l.semantic() != anomaly)
@@ -95,11 +123,14 @@ fn check_native_scan(base_scan: &Path, out: (&Path, &Path), anomaly: u16) -> usi
         .collect();
     let mut removed = 0;
     for (i, p) in base.iter().enumerate() {
-        if range(p) < 0.01 {
+        if range(&stored[i]) < 0.01 {
             continue; // no return: in no cell
         }
         let c = cell(sensor.ring_of[i] as usize, p);
-        match (kept.contains(&p.map(f32::to_bits)), object_cells.get(&c)) {
+        match (
+            kept.contains(&stored[i].map(f32::to_bits)),
+            object_cells.get(&c),
+        ) {
             (true, Some(_)) => panic!("base point {i} kept in object cell {c:?}"),
             (false, Some(&r)) => {
                 assert!(
@@ -117,8 +148,11 @@ fn check_native_scan(base_scan: &Path, out: (&Path, &Path), anomaly: u16) -> usi
     object_cells.len()
 }
 
-/// Every scan of a raycast dataset, checked against its base scan.
+/// Every scan of a raycast dataset, checked against its base scan (`raycast-moving`: as its
+/// sensor saw them, by its `sampling`).
 fn check_native_dataset(base_root: &Path, out: &Path, anomaly: u16) -> usize {
+    let ds = lidar_ood::dataset::DatasetJson::read(out).unwrap();
+    let moving = ds.identity.sampling.as_str() == "raycast-moving";
     let mut total = 0;
     for line in read_insertions(out).unwrap() {
         let (seq, id) = line.sequence_and_id();
@@ -132,6 +166,7 @@ fn check_native_dataset(base_root: &Path, out: &Path, anomaly: u16) -> usize {
                 &o.join(format!("labels/{id}.label")),
             ),
             anomaly,
+            moving,
         );
         let recorded: usize = line.objects.iter().map(|o| o.points).sum();
         assert_eq!(n, recorded, "scan {}", line.scan);
@@ -146,13 +181,25 @@ fn raycast_objects_follow_the_beams_of_the_real_kitti_scans() {
     let dir = tempfile::tempdir().unwrap();
     let manifest = real_class_manifest(dir.path(), 1.0);
     let mut by_mode = BTreeMap::new();
-    for mode in ["range-image", "raycast"] {
+    for mode in ["range-image", "raycast", "raycast-moving"] {
         let out = dir.path().join(mode);
         generate_real(&manifest, &real, "multi", &out, &["--sampling", mode]);
         by_mode.insert(mode, measure(&real.join("semantickitti"), &out).unwrap());
     }
     let raycast = &by_mode["raycast"];
     assert_follows_the_beams(raycast, "real KITTI, raycast");
+    // The car moved 0.81 m during each sweep: seen from where the sensor was, the real rings
+    // are 10x tighter, and only the moving mode's objects are on them.
+    let moving = &by_mode["raycast-moving"];
+    eprintln!("real KITTI, raycast-moving: {moving}");
+    assert_follows_the_moving_beams(moving, "real KITTI, raycast-moving");
+    let out = dir.path().join("raycast-moving");
+    assert_eq!(
+        check_native_dataset(&real.join("semantickitti"), &out, 2),
+        moving.object_points
+    );
+    let [real_still, object_still] = raycast.moving_residual_deg.unwrap();
+    assert!(object_still > 2.0 * real_still, "{raycast}");
     // The premise: the range image's rows are not the scan's rings.
     let range_image = &by_mode["range-image"];
     eprintln!("real KITTI, range-image: {range_image}");
@@ -171,6 +218,17 @@ fn raycast_objects_follow_the_beams_of_the_real_kitti_scans() {
         "verify",
         "--dataset",
         s(&out),
+        "--base",
+        s(&base),
+        "--modelnet",
+        s(&modelnet),
+    ]);
+    assert!(v.contains("2 scans re-generated"), "{v}");
+    let moving_out = dir.path().join("raycast-moving");
+    let v = run_ok(&[
+        "verify",
+        "--dataset",
+        s(&moving_out),
         "--base",
         s(&base),
         "--modelnet",
@@ -385,6 +443,86 @@ fn inverted_face_winding_is_shaded_the_same() {
                 std::fs::read(p(&outs[0])).unwrap() == std::fs::read(p(&outs[1])).unwrap(),
                 "{seq}/{f} differs with the faces inverted"
             );
+        }
+    }
+}
+
+/// Rewrite a scan as a sensor moving `per_turn` (m) over its turn from the back would have
+/// stored it: each point seen from where the sensor was at its firing, in one frame (the
+/// points' order, and so their rings, kept).
+fn move_sensor(bin: &Path, start: [f64; 2], per_turn: [f64; 2]) {
+    let moved = moved_sensor(&read_scan(bin).unwrap(), start, per_turn);
+    lidar_ood::io::write_scan(bin, &moved).unwrap();
+}
+
+/// A synthetic base taken by a moving sensor (0.61 m over each turn; the real SemanticKITTI
+/// sweeps move 0.81 m): `raycast-moving` casts from where the sensor was, so its objects lie on
+/// the moving sensor's beams as the real points do, on any thread count; `raycast` casts from
+/// the still sensor and misses them. A still sensor's scans are the plain mode's to the byte.
+#[test]
+fn raycast_moving_objects_follow_the_beams_of_a_moving_sensor() {
+    let dir = tempfile::tempdir().unwrap();
+    let modelnet = synthetic_modelnet(dir.path());
+    let still = synthetic_base(dir.path(), "semantickitti", 10);
+    let base = dir.path().join("moving");
+    rewrite_base(&still, &base);
+    for bin in walk_bins(&base) {
+        move_sensor(&bin, [-0.3, 0.05], [0.6, -0.1]);
+    }
+    let mut by_mode = BTreeMap::new();
+    for (mode, jobs) in [
+        ("raycast", "1"),
+        ("raycast-moving", "1"),
+        ("raycast-moving", "2"),
+    ] {
+        let out = dir.path().join(format!("{mode}-{jobs}"));
+        let mut a = generate_cmd("semantickitti-ood", "multi", &base, &modelnet, &out);
+        a.extend(["--sampling", mode, "--jobs", jobs]);
+        run_ok(&a);
+        let sums = std::fs::read_to_string(out.join("SHA256SUMS")).unwrap();
+        by_mode.insert((mode, jobs), (measure(&base, &out).unwrap(), sums));
+    }
+    let (moving, sums) = &by_mode[&("raycast-moving", "1")];
+    eprintln!("synthetic moving sensor, raycast-moving: {moving}");
+    assert_follows_the_moving_beams(moving, "synthetic moving sensor, raycast-moving");
+    let out = dir.path().join("raycast-moving-1");
+    assert_eq!(check_native_dataset(&base, &out, 2), moving.object_points);
+    assert_eq!(sums, &by_mode[&("raycast-moving", "2")].1, "threads");
+    let (plain, _) = &by_mode[&("raycast", "1")];
+    eprintln!("synthetic moving sensor, raycast: {plain}");
+    let [real, object] = plain.moving_residual_deg.unwrap();
+    assert!(object > 10.0 * real.max(FLOAT32_FLOOR_DEG), "{plain}");
+    // A still sensor's sweep explains nothing: the moving mode is the plain one there.
+    let scans = |out: &Path| -> Vec<String> {
+        std::fs::read_to_string(out.join("SHA256SUMS"))
+            .unwrap()
+            .lines()
+            .filter(|l| l.contains("  sequences/"))
+            .map(String::from)
+            .collect()
+    };
+    for mode in ["raycast", "raycast-moving"] {
+        let out = dir.path().join(format!("still-{mode}"));
+        let mut a = generate_cmd("semantickitti-ood", "multi", &still, &modelnet, &out);
+        a.extend(["--sampling", mode]);
+        run_ok(&a);
+    }
+    assert_eq!(
+        scans(&dir.path().join("still-raycast")),
+        scans(&dir.path().join("still-raycast-moving"))
+    );
+}
+
+/// A copy of a base tree.
+fn rewrite_base(from: &Path, to: &Path) {
+    for e in std::fs::read_dir(from).unwrap() {
+        let p = e.unwrap().path();
+        let q = to.join(p.file_name().unwrap());
+        if p.is_dir() {
+            rewrite_base(&p, &q);
+        } else {
+            std::fs::create_dir_all(to).unwrap();
+            std::fs::copy(&p, &q).unwrap();
         }
     }
 }

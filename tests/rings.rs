@@ -422,15 +422,7 @@ fn the_sweep_motion_of_a_moving_sensor_is_recovered() {
     let profile = SensorProfile::builtin("semantickitti").unwrap();
     let (points, _) = synthetic_scan(&profile, 3, 0).unwrap();
     let (start, per_turn) = ([-0.3, 0.05], [0.6, -0.1]);
-    let moved: Vec<lidar_ood::io::Point> = points
-        .iter()
-        .map(|p| {
-            let a = (p[1] as f64).atan2(p[0] as f64).to_degrees();
-            let t = (a + 180.0).rem_euclid(360.0) / 360.0;
-            let o = [start[0] + t * per_turn[0], start[1] + t * per_turn[1]];
-            [p[0] + o[0] as f32, p[1] + o[1] as f32, p[2], p[3]]
-        })
-        .collect();
+    let moved = common::moved_sensor(&points, start, per_turn);
     let still = lidar_ood::rings::sweep_motion(&points, &estimate(&points).unwrap()).unwrap();
     eprintln!("still: {still:?}");
     assert!(still.distance_m() < 0.01, "{still:?}");

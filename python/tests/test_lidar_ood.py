@@ -187,7 +187,7 @@ def test_generate_verify_and_label_io(demo, tmp_path):
     assert json.loads((rc / "dataset.json").read_text())["identity"]["sampling"] == "raycast"
     report = lidar_ood.verify(rc, base=demo / "base", modelnet=demo / "modelnet", sample=2)
     assert report["problems"] == [] and report["regenerated"] == 2
-    with pytest.raises(ValueError, match="expected range-image or raycast"):
+    with pytest.raises(ValueError, match="expected range-image, raycast or raycast-moving"):
         lidar_ood.generate("semantickitti-ood", "single", demo / "base", demo / "modelnet", tmp_path / "x", sampling="rays")
     lab = lidar_ood.read_labels(out / "sequences" / "08" / "labels" / "000000.label")
     assert lab.dtype == np.uint32

@@ -26,7 +26,8 @@ pub struct Args {
     #[arg(long)]
     seed: Option<u64>,
     /// How objects are sampled (default: the manifest's `[sampling] mode`): `range-image`, the
-    /// paper's uniform H x W grid, or `raycast`, the scan's own beams.
+    /// paper's uniform H x W grid, `raycast`, the scan's own beams, or `raycast-moving`, those
+    /// beams from where the sensor was at each firing of a sweep taken while moving.
     #[arg(long)]
     sampling: Option<SamplingMode>,
     #[command(flatten)]

@@ -12,8 +12,8 @@ use parry3d::query::{Ray, RayCast};
 
 use crate::io::Point;
 use crate::manifest::PlacementRules;
-use crate::math::{atan2, hypot, sin_cos};
-use crate::rings::SensorEstimate;
+use crate::math::{asin, atan2, hypot, sin_cos};
+use crate::rings::{SensorEstimate, SweepMotion};
 
 use super::azimuth::{mark_buckets, rectangle_buckets, AZIMUTH_BUCKETS};
 use super::index::ScanIndex;
@@ -157,6 +157,10 @@ pub struct NativeLayer {
     visible: Vec<usize>,
     /// This attempt's hits, one per cell, in ring-major cell order.
     trial: Vec<(u32, Hit)>,
+    /// `raycast-moving`: the sweep's motion; rays start where the sensor was at their firing.
+    motion: Option<SweepMotion>,
+    /// `raycast-moving`: the scan's points as the sensor saw them (`seen_from_sensor`).
+    seen: Vec<Point>,
 }
 
 const NO_CELL: u32 = u32::MAX;
@@ -173,8 +177,33 @@ struct Hit {
 }
 
 impl NativeLayer {
+    /// Make the layer the scan's, for a moving sensor: the rings refitted on the points as the
+    /// sensor saw them (its still models would be bent by the motion), every point put in its
+    /// cell at once (seen from the sensor, a near point's azimuth moves by degrees, past the
+    /// sectors the lazy placement reads), rays cast from where the sensor was.
+    pub fn prepare_moving(
+        &mut self,
+        sensor: SensorEstimate,
+        motion: SweepMotion,
+        points: &[Point],
+    ) -> crate::Result<()> {
+        let mut seen = std::mem::take(&mut self.seen);
+        seen.clear();
+        seen.extend(points.iter().map(|p| motion.seen_from_sensor(p)));
+        let still = crate::rings::estimate_on_rings(&seen, sensor.ring_of, sensor.source)?;
+        self.prepare(still);
+        self.marked.fill(true);
+        for i in 0..seen.len() {
+            self.place_point(i, &seen);
+        }
+        self.seen = seen;
+        self.motion = Some(motion);
+        Ok(())
+    }
+
     /// Make the layer the scan's: its grid and rings; no point is in a cell yet.
     pub fn prepare(&mut self, sensor: SensorEstimate) {
+        self.motion = None;
         self.grid = NativeGrid::new(&sensor);
         let n = self.grid.cells();
         self.scan_min.clear();
@@ -201,26 +230,23 @@ impl NativeLayer {
         points: &[Point],
         index: &ScanIndex,
     ) {
-        let (grid, ring_of, cell_of_point, scan_min) = (
-            &self.grid,
-            &self.ring_of,
-            &mut self.cell_of_point,
-            &mut self.scan_min,
-        );
-        index.points_in(marked, |i| {
-            if cell_of_point[i] != NOT_YET {
-                return;
-            }
-            cell_of_point[i] = match grid.cell_of(ring_of[i] as usize, &points[i]) {
-                Some((c, r)) => {
-                    if r < scan_min[c] {
-                        scan_min[c] = r;
-                    }
-                    c as u32
+        index.points_in(marked, |i| self.place_point(i, points));
+    }
+
+    /// Put real point `i` in its cell, unless it was already.
+    fn place_point(&mut self, i: usize, points: &[Point]) {
+        if self.cell_of_point[i] != NOT_YET {
+            return;
+        }
+        self.cell_of_point[i] = match self.grid.cell_of(self.ring_of[i] as usize, &points[i]) {
+            Some((c, r)) => {
+                if r < self.scan_min[c] {
+                    self.scan_min[c] = r;
                 }
-                None => NO_CELL,
-            };
-        });
+                c as u32
+            }
+            None => NO_CELL,
+        };
     }
 
     /// Try to add a placed object: cast the rays of every cell that can reach it. On success it
@@ -236,12 +262,16 @@ impl NativeLayer {
     ) -> Result<usize, Rejection> {
         // The real points of the object's sector (one azimuth bucket of slack each side: more
         // than half a native step) are all in their cells before any is compared.
-        let Some(bounds) = Bounds::of(object.placed) else {
+        // A moving sensor sees the object from up to `reach` off the origin.
+        let reach = self.motion.as_ref().map_or(0.0, SweepMotion::reach_m);
+        let Some(bounds) = Bounds::of(object.placed, reach) else {
             return Err(Rejection::TooFewVisiblePoints);
         };
         let mut marked = [false; AZIMUTH_BUCKETS];
         mark_buckets(&mut marked, bounds.sector);
-        self.place_points(&marked, points, index);
+        if self.motion.is_none() {
+            self.place_points(&marked, points, index);
+        }
         self.cast_rays(object, &bounds, rules.radius_m);
         // Cells this object would win: strictly nearer than the scan (ties go to the scan)
         // and than any earlier object.
@@ -308,7 +338,12 @@ impl NativeLayer {
             }
             for &(lo, hi) in bounds.azimuths.iter().flatten() {
                 for j in ring.steps_within(lo, hi) {
-                    let (o, d) = ring.beam(j);
+                    let (mut o, d) = ring.beam(j);
+                    if let Some(m) = &self.motion {
+                        let at = m.position_at(ring.offset + j as f64 * ring.step);
+                        o[0] += at[0];
+                        o[1] += at[1];
+                    }
                     let Some((range, normal)) = to_model.cast(mesh, o, d) else {
                         continue;
                     };
@@ -387,7 +422,9 @@ struct Bounds {
 }
 
 impl Bounds {
-    fn of(placed: &[[f64; 3]]) -> Option<Bounds> {
+    /// The bounds of the placed mesh's vertices `placed`, seen from anywhere within `reach`
+    /// (m) of the origin horizontally.
+    fn of(placed: &[[f64; 3]], reach: f64) -> Option<Bounds> {
         let pi = std::f64::consts::PI;
         let first = placed.first()?;
         let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
@@ -416,7 +453,18 @@ impl Bounds {
         // Nearest point of the xy box to the sensor.
         let nx = 0.0f64.clamp(lo[0], hi[0]);
         let ny = 0.0f64.clamp(lo[1], hi[1]);
-        let d_min = hypot(nx, ny);
+        let mut d_min = hypot(nx, ny);
+        if reach > 0.0 {
+            // Seen from up to `reach` off the origin, a point d away moves by up to
+            // asin(reach / d) in azimuth and `reach` in distance.
+            let widen = if d_min > reach {
+                asin(reach / d_min)
+            } else {
+                pi
+            };
+            (a_lo, a_hi) = (a_lo - widen, a_hi + widen);
+            (d_min, d_max) = ((d_min - reach).max(0.0), d_max + reach);
+        }
         let azimuths = if a_hi - a_lo >= pi || d_min == 0.0 {
             [Some((-pi, pi)), None] // around the sensor: every step
         } else {
@@ -576,7 +624,7 @@ mod tests {
         let pi = std::f64::consts::PI;
         // A box straddling the negative x axis: two intervals, ending at ±π.
         let behind = [[-10.0, -1.0, 0.0], [-10.0, 1.0, 0.0], [-12.0, 1.0, 1.0]];
-        let b = Bounds::of(&behind).unwrap();
+        let b = Bounds::of(&behind, 0.0).unwrap();
         let [Some((lo1, hi1)), Some((lo2, hi2))] = b.azimuths else {
             panic!("{:?}", b.azimuths)
         };
@@ -585,12 +633,15 @@ mod tests {
         assert!((b.d_min - 10.0).abs() < 1e-12 && b.z_max == 1.0);
         // In front: one interval.
         let ahead = [[10.0, -1.0, 0.0], [10.0, 1.0, 0.0]];
-        let b = Bounds::of(&ahead).unwrap();
+        let b = Bounds::of(&ahead, 0.0).unwrap();
         assert!(b.azimuths[1].is_none());
         let (lo, hi) = b.azimuths[0].unwrap();
         assert!((lo + 0.1f64.atan()).abs() < 1e-12 && (hi - 0.1f64.atan()).abs() < 1e-12);
         // Around the sensor: every step.
         let around = [[-1.0, -1.0, 0.0], [1.0, 1.0, 0.0]];
-        assert_eq!(Bounds::of(&around).unwrap().azimuths[0], Some((-pi, pi)));
+        assert_eq!(
+            Bounds::of(&around, 0.0).unwrap().azimuths[0],
+            Some((-pi, pi))
+        );
     }
 }

@@ -145,11 +145,20 @@ impl Workspace {
                     samples,
                 }
             }
-            SamplingMode::Raycast => {
+            SamplingMode::Raycast | SamplingMode::RaycastMoving => {
                 // SemanticPOSS's tag grid has the sensor's beams as rows; it is read only for
                 // the scans that receive objects.
                 let sensor = rings::estimate_scan(points, tag, ctx.projection.h)?;
-                self.native.prepare(sensor);
+                // The moving mode casts from where the sensor was at each firing, when the
+                // sweep's motion explains the rings (a still sensor is the plain mode).
+                let motion = (ctx.sampling == SamplingMode::RaycastMoving)
+                    .then(|| rings::sweep_motion(points, &sensor))
+                    .flatten()
+                    .filter(|m| m.explains_the_rings());
+                match motion {
+                    Some(m) => self.native.prepare_moving(sensor, m, points)?,
+                    None => self.native.prepare(sensor),
+                }
                 Layer::Raycast(&mut self.native)
             }
         };

@@ -239,6 +239,17 @@ pub fn estimate_with(points: &[Point], grid: Option<TagGrid>) -> Result<SensorEs
         })?;
         (r, RingSource::ElevationClusters)
     };
+    estimate_on_rings(points, ring_of, source)
+}
+
+/// The sensor of a scan whose points' rings are known (`ring_of`, found from `source`): each
+/// ring's model and azimuth grid. Used again on a scan's points seen from where a moving sensor
+/// was (`SweepMotion::seen_from_sensor`), with the rings found on the points as stored.
+pub fn estimate_on_rings(
+    points: &[Point],
+    ring_of: Vec<u16>,
+    source: RingSource,
+) -> Result<SensorEstimate> {
     let n = ring_of.iter().map(|&r| r as usize + 1).max().unwrap_or(0);
     let mut members: Vec<Vec<usize>> = vec![Vec::new(); n];
     for (i, &r) in ring_of.iter().enumerate() {

@@ -20,9 +20,12 @@ use crate::io::Point;
 use crate::math::{atan2, hypot};
 
 /// Points per ring the motion is fitted on (evenly spaced over the ring), beyond this range.
-const POINTS_PER_RING: usize = 128;
+const POINTS_PER_RING: usize = 64;
 const MIN_RANGE_M: f64 = 2.5;
+/// The cut is searched on a coarse grid with a short fit, then on a fine one around the best.
+const COARSE_CUT_STEP_DEG: f64 = 45.0;
 const CUT_STEP_DEG: f64 = 15.0;
+const COARSE_HUBER_PASSES: usize = 3;
 const HUBER_PASSES: usize = 6;
 /// Fits from the points seen from the motion found so far.
 const REFINE_PASSES: usize = 3;
@@ -52,19 +55,52 @@ impl SweepMotion {
         hypot(self.per_turn_m[0], self.per_turn_m[1])
     }
 
-    /// |el − model| of a point to the nearest ring, seen from where the sensor was at the
-    /// point's azimuth, degrees: how far off the moving sensor's beams it lies.
-    pub fn residual_deg(&self, p: &Point) -> f64 {
-        let motion = [
+    /// Whether the motion explains the rings: the sensor moved at least a centimetre, and the
+    /// rings' residual with the motion is under half the still sensor's.
+    pub fn explains_the_rings(&self) -> bool {
+        self.distance_m() >= 0.01 && self.residual_deg < 0.5 * self.static_residual_deg
+    }
+
+    /// The farthest the sensor was from the scan's origin during the turn, m.
+    pub fn reach_m(&self) -> f64 {
+        let end = [
+            self.start_m[0] + self.per_turn_m[0],
+            self.start_m[1] + self.per_turn_m[1],
+        ];
+        hypot(self.start_m[0], self.start_m[1]).max(hypot(end[0], end[1]))
+    }
+
+    /// Where the sensor was (horizontally, in the scan's frame) when it fired at azimuth
+    /// `azimuth_rad`.
+    pub fn position_at(&self, azimuth_rad: f64) -> [f64; 2] {
+        position(azimuth_rad.to_degrees(), self.cut_deg, self.motion())
+    }
+
+    /// A point as the sensor saw it, from where it was when it fired at the point: the point
+    /// less that position, the firing's azimuth found by two fixed-point steps from the
+    /// point's own.
+    pub fn seen_from_sensor(&self, p: &Point) -> Point {
+        let (x, y) = (p[0] as f64, p[1] as f64);
+        let (o, _) = firing(x, y, self.cut_deg, self.motion());
+        [(x - o[0]) as f32, (y - o[1]) as f32, p[2], p[3]]
+    }
+
+    fn motion(&self) -> [f64; 4] {
+        [
             self.start_m[0],
             self.start_m[1],
             self.per_turn_m[0],
             self.per_turn_m[1],
-        ];
+        ]
+    }
+
+    /// |el − model| of a point to the nearest ring, seen from where the sensor was at the
+    /// point's azimuth, degrees: how far off the moving sensor's beams it lies.
+    pub fn residual_deg(&self, p: &Point) -> f64 {
         let s = &samples_from(
             std::slice::from_ref(p),
             &[(0, 0)],
-            Some((self.cut_deg, motion)),
+            Some((self.cut_deg, self.motion())),
         )[0];
         self.rings
             .iter()
@@ -102,22 +138,31 @@ pub fn sweep_motion(points: &[Point], est: &SensorEstimate) -> Option<SweepMotio
     }
     // The cut on its grid, with the first-order fit from the origin.
     let first = samples_from(points, &chosen, None);
-    let still = fit(&first, rings, None).residual;
-    let mut best: Option<(f64, [f64; 4], f64)> = None;
-    for k in 0..(360.0 / CUT_STEP_DEG) as usize {
-        let cut = -180.0 + CUT_STEP_DEG * k as f64;
-        let found = fit(&first, rings, Some(cut));
-        if best.is_none_or(|b| found.residual < b.2) {
-            best = Some((cut, found.q, found.residual));
+    let still = fit(&first, rings, None, HUBER_PASSES).residual;
+    let best_of = |cuts: &mut dyn Iterator<Item = f64>, passes: usize| {
+        let mut best: Option<(f64, [f64; 4], f64)> = None;
+        for cut in cuts {
+            let found = fit(&first, rings, Some(cut), passes);
+            if best.is_none_or(|b| found.residual < b.2) {
+                best = Some((cut, found.q, found.residual));
+            }
         }
-    }
-    let (cut, q, _) = best?;
+        best
+    };
+    let coarse = (0..(360.0 / COARSE_CUT_STEP_DEG) as usize)
+        .map(|k| -180.0 + COARSE_CUT_STEP_DEG * k as f64);
+    let (around, _, _) = best_of(&mut coarse.into_iter(), COARSE_HUBER_PASSES)?;
+    let fine = (-2..=2).map(|k| {
+        let c = around + CUT_STEP_DEG * k as f64;
+        (c + 180.0).rem_euclid(360.0) - 180.0
+    });
+    let (cut, q, _) = best_of(&mut fine.into_iter(), HUBER_PASSES)?;
     // el from the origin = el from o(φ) − g · o(φ): the fitted coefficients are −o. The
     // first-order answer is refined by seeing the points from it and fitting what is left.
     let mut motion = [-q[0], -q[1], -q[2], -q[3]];
     for _ in 0..REFINE_PASSES {
         let seen = samples_from(points, &chosen, Some((cut, motion)));
-        let dq = fit(&seen, rings, Some(cut)).q;
+        let dq = fit(&seen, rings, Some(cut), HUBER_PASSES).q;
         for (m, d) in motion.iter_mut().zip(dq) {
             *m -= d;
         }
@@ -127,6 +172,7 @@ pub fn sweep_motion(points: &[Point], est: &SensorEstimate) -> Option<SweepMotio
         &samples_from(points, &chosen, Some((cut, motion))),
         rings,
         None,
+        HUBER_PASSES,
     );
     Some(SweepMotion {
         cut_deg: cut,
@@ -144,6 +190,18 @@ fn position(a: f64, cut: f64, motion: [f64; 4]) -> [f64; 2] {
     [motion[0] + t * motion[2], motion[1] + t * motion[3]]
 }
 
+/// Where the sensor was when it fired at the point (x, y), and the firing's azimuth (degrees):
+/// three fixed-point steps from the point's own azimuth (the position moves by centimetres a
+/// degree, so they converge at once).
+fn firing(x: f64, y: f64, cut: f64, motion: [f64; 4]) -> ([f64; 2], f64) {
+    let (mut o, mut a) = ([0.0, 0.0], atan2(y, x).to_degrees());
+    for _ in 0..3 {
+        o = position(a, cut, motion);
+        a = atan2(y - o[1], x - o[0]).to_degrees();
+    }
+    (o, a)
+}
+
 /// The chosen (ring, point) pairs as fitted samples, seen from the origin or, with `from`
 /// (cut, motion), from where the sensor was at each point's azimuth.
 fn samples_from(
@@ -156,11 +214,10 @@ fn samples_from(
         .map(|&(ring, i)| {
             let p = &points[i];
             let (mut x, mut y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
-            let azimuth_deg = atan2(y, x).to_degrees();
+            let mut azimuth_deg = atan2(y, x).to_degrees();
             if let Some((cut, motion)) = from {
-                let o = position(azimuth_deg, cut, motion);
-                x -= o[0];
-                y -= o[1];
+                let (o, a) = firing(x, y, cut, motion);
+                (x, y, azimuth_deg) = (x - o[0], y - o[1], a);
             }
             let d = hypot(x, y);
             let r2 = d * d + z * z;
@@ -183,7 +240,7 @@ fn turn_fraction(a: f64, cut: f64) -> f64 {
 /// Robust least squares of el = θ_k + h_k u + f · q, f = (g, τ g) (no motion terms without a
 /// cut): q (the motion's start and per-turn displacement, negated) and the median |residual|
 /// (rad).
-fn fit(samples: &[Sample], rings: usize, cut: Option<f64>) -> Fitted {
+fn fit(samples: &[Sample], rings: usize, cut: Option<f64>, passes: usize) -> Fitted {
     let features = |s: &Sample| -> [f64; 4] {
         match cut {
             Some(c) => {
@@ -198,7 +255,7 @@ fn fit(samples: &[Sample], rings: usize, cut: Option<f64>) -> Fitted {
     let mut q = [0.0; 4];
     let mut residuals = vec![0.0; samples.len()];
     let mut ring_models = Vec::new();
-    for _ in 0..HUBER_PASSES {
+    for _ in 0..passes {
         // Per ring, the weighted means and the 1 / R column, to take θ_k and h_k out of the
         // rest: each column is replaced by its residual on (1, u) within the ring.
         let mut sums = vec![[0.0f64; 4]; rings]; // w, w u, w u², (unused)

@@ -449,3 +449,18 @@ pub fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
     }
     out
 }
+
+/// `points` as a sensor moving from `start` by `per_turn` (m, horizontally) over its turn,
+/// the turn starting at the back, would have stored them: each point seen from where the
+/// sensor was at its firing, in one frame (the points' order kept).
+pub fn moved_sensor(points: &[[f32; 4]], start: [f64; 2], per_turn: [f64; 2]) -> Vec<[f32; 4]> {
+    points
+        .iter()
+        .map(|p| {
+            let a = (p[1] as f64).atan2(p[0] as f64).to_degrees();
+            let t = (a + 180.0).rem_euclid(360.0) / 360.0;
+            let o = [start[0] + t * per_turn[0], start[1] + t * per_turn[1]];
+            [p[0] + o[0] as f32, p[1] + o[1] as f32, p[2], p[3]]
+        })
+        .collect()
+}
