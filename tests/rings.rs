@@ -447,8 +447,8 @@ fn the_sweep_motion_of_a_moving_sensor_is_recovered() {
 }
 
 /// The real sweeps: SemanticKITTI's two consecutive scans moved 0.81 m over their turn (8.1 m/s
-/// at 10 Hz) and agree with each other, nuScenes's sweep 0.42 m (8.4 m/s at 20 Hz); modelling
-/// it leaves a fifth or less of the rings' scatter (0.006° of 0.067°, 0.009° of 0.066°). The
+/// at 10 Hz) and agree with each other, nuScenes's sweep 0.43 m (8.6 m/s at 20 Hz); modelling
+/// it leaves a fifth or less of the rings' scatter (0.0054° of 0.067°, 0.0071° of 0.066°). The
 /// raw KITTI scan did not move.
 #[test]
 fn real_sweeps_bend_their_rings_by_the_sensor_motion() {
