@@ -76,7 +76,7 @@ def score(dataset, predictions, **options) -> dict:
 def generate(manifest, split, base, modelnet, out, **options) -> dict:
     """``lidar-ood generate --json`` as a dict (the run's summary). Keyword options as on the
     command line: seed, jobs, shard ("K/N"), limit, sequences (a list), force, sampling
-    ("range-image" or "raycast")."""
+    ("range-image", "raycast" or "raycast-moving")."""
     return _json.loads(_lidar_ood.generate_json(manifest, split, base, modelnet, out, **options))
 
 
