@@ -77,8 +77,8 @@ impl SweepMotion {
     }
 
     /// A point as the sensor saw it, from where it was when it fired at the point: the point
-    /// less that position, the firing's azimuth found by two fixed-point steps from the
-    /// point's own.
+    /// less that position, the firing's azimuth found by fixed-point steps from the point's
+    /// own.
     pub fn seen_from_sensor(&self, p: &Point) -> Point {
         let (x, y) = (p[0] as f64, p[1] as f64);
         let (o, _) = firing(x, y, self.cut_deg, self.motion());
@@ -191,15 +191,13 @@ fn position(a: f64, cut: f64, motion: [f64; 4]) -> [f64; 2] {
 }
 
 /// Where the sensor was when it fired at the point (x, y), and the firing's azimuth (degrees):
-/// three fixed-point steps from the point's own azimuth (the position moves by centimetres a
-/// degree, so they converge at once).
+/// two fixed-point steps from the point's own azimuth. The position moves by about a
+/// centimetre a degree, so each step shrinks the error by d / 0.13 m (20x at 3 m).
 fn firing(x: f64, y: f64, cut: f64, motion: [f64; 4]) -> ([f64; 2], f64) {
-    let (mut o, mut a) = ([0.0, 0.0], atan2(y, x).to_degrees());
-    for _ in 0..3 {
-        o = position(a, cut, motion);
-        a = atan2(y - o[1], x - o[0]).to_degrees();
-    }
-    (o, a)
+    let a0 = atan2(y, x).to_degrees();
+    let o = position(a0, cut, motion);
+    let a1 = atan2(y - o[1], x - o[0]).to_degrees();
+    (position(a1, cut, motion), a1)
 }
 
 /// The chosen (ring, point) pairs as fitted samples, seen from the origin or, with `from`
