@@ -488,6 +488,8 @@ fn raycast_moving_objects_follow_the_beams_of_a_moving_sensor() {
     let out = dir.path().join("raycast-moving-1");
     assert_eq!(check_native_dataset(&base, &out, 2), moving.object_points);
     assert_eq!(sums, &by_mode[&("raycast-moving", "2")].1, "threads");
+    // Pinned: a change to the moving mode's bytes must be deliberate.
+    assert_golden("generate-synthetic-multi-raycast-moving.sha256sums", sums);
     let (plain, _) = &by_mode[&("raycast", "1")];
     eprintln!("synthetic moving sensor, raycast: {plain}");
     let [real, object] = plain.moving_residual_deg.unwrap();

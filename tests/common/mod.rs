@@ -457,7 +457,8 @@ pub fn moved_sensor(points: &[[f32; 4]], start: [f64; 2], per_turn: [f64; 2]) ->
     points
         .iter()
         .map(|p| {
-            let a = (p[1] as f64).atan2(p[0] as f64).to_degrees();
+            // The portable atan2 (§7): the moved scans feed a golden file.
+            let a = lidar_ood::math::atan2(p[1] as f64, p[0] as f64).to_degrees();
             let t = (a + 180.0).rem_euclid(360.0) / 360.0;
             let o = [start[0] + t * per_turn[0], start[1] + t * per_turn[1]];
             [p[0] + o[0] as f32, p[1] + o[1] as f32, p[2], p[3]]
