@@ -80,6 +80,11 @@ impl SweepMotion {
     /// less that position, the firing's azimuth found by fixed-point steps from the point's
     /// own.
     pub fn seen_from_sensor(&self, p: &Point) -> Point {
+        // A beam without a return (nuScenes keeps it at the origin) stays where it is: it is in
+        // no native cell.
+        if p[0] == 0.0 && p[1] == 0.0 && p[2] == 0.0 {
+            return *p;
+        }
         let (x, y) = (p[0] as f64, p[1] as f64);
         let (o, _) = firing(x, y, self.cut_deg, self.motion());
         [(x - o[0]) as f32, (y - o[1]) as f32, p[2], p[3]]
@@ -348,6 +353,29 @@ struct Fitted {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_point_without_a_return_stays_at_the_origin() {
+        let m = SweepMotion {
+            cut_deg: -180.0,
+            start_m: [-0.4, 0.0],
+            per_turn_m: [0.8, 0.0],
+            residual_deg: 0.0,
+            static_residual_deg: 1.0,
+            rings: vec![[0.0, 0.0]],
+        };
+        assert_eq!(
+            m.seen_from_sensor(&[0.0, 0.0, 0.0, 0.5]),
+            [0.0, 0.0, 0.0, 0.5]
+        );
+        // Straight ahead is half a turn from the cut at the back: the sensor was at the origin.
+        let p = m.seen_from_sensor(&[10.0, 0.0, -1.0, 0.5]);
+        assert!((p[0] - 10.0).abs() < 1e-6 && p[1].abs() < 1e-6, "{p:?}");
+        // Just past the cut at the back the sensor was 0.4 m back: a point 10 m behind the
+        // origin is 9.6 m behind it.
+        let p = m.seen_from_sensor(&[-10.0, -0.001, -1.0, 0.5]);
+        assert!((p[0] + 9.6).abs() < 1e-3, "{p:?}");
+    }
 
     #[test]
     fn the_turn_starts_at_the_cut() {
