@@ -371,15 +371,7 @@ fn raycast_bytes_do_not_depend_on_threads_shards_or_resuming() {
     let mut a = generate_cmd(s(&manifest), "multi", &base, &modelnet, &from_manifest);
     a.extend(["--seed", "7"]);
     run_ok(&a);
-    let scans = |d: &Path| -> Vec<String> {
-        std::fs::read_to_string(d.join("SHA256SUMS"))
-            .unwrap()
-            .lines()
-            .filter(|l| l.contains("  sequences/"))
-            .map(String::from)
-            .collect()
-    };
-    assert_eq!(scans(&one), scans(&from_manifest));
+    assert_eq!(scan_sums(&one), scan_sums(&from_manifest));
     // Pinned: a change to the raycast bytes must be deliberate.
     assert_golden("generate-synthetic-multi-raycast.sha256sums", &sums);
 }
@@ -465,7 +457,7 @@ fn raycast_moving_objects_follow_the_beams_of_a_moving_sensor() {
     let modelnet = synthetic_modelnet(dir.path());
     let still = synthetic_base(dir.path(), "semantickitti", 10);
     let base = dir.path().join("moving");
-    rewrite_base(&still, &base);
+    write_synthetic_base(&base, "semantickitti", 10);
     for bin in walk_bins(&base) {
         move_sensor(&bin, [-0.3, 0.05], [0.6, -0.1]);
     }
@@ -495,14 +487,6 @@ fn raycast_moving_objects_follow_the_beams_of_a_moving_sensor() {
     let [real, object] = plain.moving_residual_deg.unwrap();
     assert!(object > 10.0 * real.max(FLOAT32_FLOOR_DEG), "{plain}");
     // A still sensor's sweep explains nothing: the moving mode is the plain one there.
-    let scans = |out: &Path| -> Vec<String> {
-        std::fs::read_to_string(out.join("SHA256SUMS"))
-            .unwrap()
-            .lines()
-            .filter(|l| l.contains("  sequences/"))
-            .map(String::from)
-            .collect()
-    };
     for mode in ["raycast", "raycast-moving"] {
         let out = dir.path().join(format!("still-{mode}"));
         let mut a = generate_cmd("semantickitti-ood", "multi", &still, &modelnet, &out);
@@ -510,23 +494,20 @@ fn raycast_moving_objects_follow_the_beams_of_a_moving_sensor() {
         run_ok(&a);
     }
     assert_eq!(
-        scans(&dir.path().join("still-raycast")),
-        scans(&dir.path().join("still-raycast-moving"))
+        scan_sums(&dir.path().join("still-raycast")),
+        scan_sums(&dir.path().join("still-raycast-moving"))
     );
 }
 
-/// A copy of a base tree.
-fn rewrite_base(from: &Path, to: &Path) {
-    for e in std::fs::read_dir(from).unwrap() {
-        let p = e.unwrap().path();
-        let q = to.join(p.file_name().unwrap());
-        if p.is_dir() {
-            rewrite_base(&p, &q);
-        } else {
-            std::fs::create_dir_all(to).unwrap();
-            std::fs::copy(&p, &q).unwrap();
-        }
-    }
+/// The SHA256SUMS lines of a dataset's scans and labels (not of dataset.json, which names
+/// the run's options).
+fn scan_sums(out: &Path) -> Vec<String> {
+    std::fs::read_to_string(out.join("SHA256SUMS"))
+        .unwrap()
+        .lines()
+        .filter(|l| l.contains("  sequences/"))
+        .map(String::from)
+        .collect()
 }
 
 /// Rewrite a scan (and its labels with it) in an order that is neither ring by ring nor firing
@@ -586,18 +567,12 @@ fn raycast_follows_the_beams_of_scans_in_no_known_order() {
     }
 }
 
+/// The `.bin` files below `dir`, sorted.
 fn walk_bins(dir: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir(dir).unwrap() {
-        let p = e.unwrap().path();
-        if p.is_dir() {
-            out.extend(walk_bins(&p));
-        } else if p.extension().is_some_and(|x| x == "bin") {
-            out.push(p);
-        }
-    }
-    out.sort();
-    out
+    (snapshot(dir).into_keys())
+        .filter(|p| p.extension().is_some_and(|x| x == "bin"))
+        .map(|p| dir.join(p))
+        .collect()
 }
 
 /// Clusters are a guess the sensor's beam count confirms: a 32-beam scan in no known order in a

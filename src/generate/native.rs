@@ -260,8 +260,6 @@ impl NativeLayer {
         index: &ScanIndex,
         rules: &PlacementRules,
     ) -> Result<usize, Rejection> {
-        // The real points of the object's sector (one azimuth bucket of slack each side: more
-        // than half a native step) are all in their cells before any is compared.
         // A moving sensor sees the object from up to `reach` off the origin.
         let reach = self.motion.as_ref().map_or(0.0, SweepMotion::reach_m);
         let Some(bounds) = Bounds::of(object.placed, reach) else {
@@ -269,6 +267,9 @@ impl NativeLayer {
         };
         let mut marked = [false; AZIMUTH_BUCKETS];
         mark_buckets(&mut marked, bounds.sector);
+        // The real points of the object's sector (one azimuth bucket of slack each side: more
+        // than half a native step) are all in their cells before any is compared; a moving
+        // sensor's were all placed at once.
         if self.motion.is_none() {
             self.place_points(&marked, points, index);
         }

@@ -102,11 +102,7 @@ impl SweepMotion {
     /// |el − model| of a point to the nearest ring, seen from where the sensor was at the
     /// point's azimuth, degrees: how far off the moving sensor's beams it lies.
     pub fn residual_deg(&self, p: &Point) -> f64 {
-        let s = &samples_from(
-            std::slice::from_ref(p),
-            &[(0, 0)],
-            Some((self.cut_deg, self.motion())),
-        )[0];
+        let s = sample_of(p, 0, Some((self.cut_deg, self.motion())));
         self.rings
             .iter()
             .map(|[theta, h]| (s.el - theta - h * s.u).abs())
@@ -212,27 +208,28 @@ fn samples_from(
     chosen: &[(usize, usize)],
     from: Option<(f64, [f64; 4])>,
 ) -> Vec<Sample> {
-    chosen
-        .iter()
-        .map(|&(ring, i)| {
-            let p = &points[i];
-            let (mut x, mut y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
-            let mut azimuth_deg = atan2(y, x).to_degrees();
-            if let Some((cut, motion)) = from {
-                let (o, a) = firing(x, y, cut, motion);
-                (x, y, azimuth_deg) = (x - o[0], y - o[1], a);
-            }
-            let d = hypot(x, y);
-            let r2 = d * d + z * z;
-            Sample {
-                ring,
-                el: atan2(z, d),
-                u: 1.0 / r2.sqrt(),
-                g: [z * x / (r2 * d), z * y / (r2 * d)],
-                azimuth_deg,
-            }
-        })
+    (chosen.iter())
+        .map(|&(ring, i)| sample_of(&points[i], ring, from))
         .collect()
+}
+
+/// One point of ring `ring` as a fitted sample (see `samples_from`).
+fn sample_of(p: &Point, ring: usize, from: Option<(f64, [f64; 4])>) -> Sample {
+    let (mut x, mut y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
+    let mut azimuth_deg = atan2(y, x).to_degrees();
+    if let Some((cut, motion)) = from {
+        let (o, a) = firing(x, y, cut, motion);
+        (x, y, azimuth_deg) = (x - o[0], y - o[1], a);
+    }
+    let d = hypot(x, y);
+    let r2 = d * d + z * z;
+    Sample {
+        ring,
+        el: atan2(z, d),
+        u: 1.0 / r2.sqrt(),
+        g: [z * x / (r2 * d), z * y / (r2 * d)],
+        azimuth_deg,
+    }
 }
 
 /// The fraction of the turn since `cut` at azimuth `a` (degrees).
@@ -261,7 +258,7 @@ fn fit(samples: &[Sample], rings: usize, cut: Option<f64>, passes: usize) -> Fit
     for _ in 0..passes {
         // Per ring, the weighted means and the 1 / R column, to take θ_k and h_k out of the
         // rest: each column is replaced by its residual on (1, u) within the ring.
-        let mut sums = vec![[0.0f64; 4]; rings]; // w, w u, w u², (unused)
+        let mut sums = vec![[0.0f64; 3]; rings]; // w, w u, w u²
         for (s, &wi) in samples.iter().zip(&w) {
             let a = &mut sums[s.ring];
             a[0] += wi;
@@ -277,7 +274,7 @@ fn fit(samples: &[Sample], rings: usize, cut: Option<f64>, passes: usize) -> Fit
             }
             (0..rings)
                 .map(|k| {
-                    let [n, su, suu, _] = sums[k];
+                    let [n, su, suu] = sums[k];
                     let det = n * suu - su * su;
                     if det.abs() < 1e-300 {
                         return [if n > 0.0 { b[k][0] / n } else { 0.0 }, 0.0];
