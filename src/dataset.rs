@@ -111,6 +111,10 @@ pub struct Statistics {
     pub failures: usize,
     pub failures_by_reason: BTreeMap<String, usize>,
     pub points_per_object_median: Option<usize>,
+    /// Scans that drew objects, by the resolution of their intensities the objects were
+    /// written at (§5: `1/100` for SemanticKITTI, `1` for 0-255 sensors, `continuous`).
+    #[serde(default)]
+    pub intensity_resolution: BTreeMap<String, usize>,
 }
 
 /// `dataset.json`.

@@ -9,6 +9,7 @@ pub mod error;
 pub mod fidelity;
 pub mod generate;
 pub mod inspect;
+pub mod intensity;
 pub mod io;
 pub mod layout;
 pub mod manifest;

@@ -224,8 +224,7 @@ fn dataset_files(dir: &Path) -> Result<Vec<String>> {
 }
 
 /// One scan's points and labels against its line: equal counts, the anomaly points exactly
-/// the recorded objects (instance by instance, with their point counts, last in the file),
-/// fresh instance ids.
+/// the recorded objects (instance by instance, with their point counts), fresh instance ids.
 fn check_scan(dir: &Path, line: &InsertionLine, anomaly: u16) -> Vec<String> {
     let (seq, id) = line.sequence_and_id();
     let root = dir.join("sequences").join(seq);
@@ -257,21 +256,14 @@ fn check_scan(dir: &Path, line: &InsertionLine, anomaly: u16) -> Vec<String> {
             line.points, line.base_points
         ));
     }
+    // Object points stand where the sensor would have written them (§6), among the scan's.
     let mut found: BTreeMap<u16, usize> = BTreeMap::new();
     let mut max_other = 0u16;
-    let mut first_anomaly = None;
-    for (k, l) in labels.iter().enumerate() {
+    for l in &labels {
         if l.semantic() == anomaly {
             *found.entry(l.instance()).or_insert(0) += 1;
-            first_anomaly.get_or_insert(k);
         } else {
             max_other = max_other.max(l.instance());
-            if first_anomaly.is_some() {
-                problems.push(format!(
-                    "scan {scan}: point {k} is not an object point but follows object points"
-                ));
-                break;
-            }
         }
     }
     let recorded: BTreeMap<u16, usize> = line

@@ -62,11 +62,40 @@ fn synthetic_base(root: &Path, sensor: &str, scans: usize) -> PathBuf {
     base
 }
 
-/// Per object point: its ring (the nearest model) and native cell, against the base scan's
-/// sensor. Checks what the mode promises of every scan: each object point on a beam, one per
-/// cell, every removed base point in an object's cell and behind it, no kept base point in one.
-/// `moving` (`raycast-moving`): all of it seen from where the sensor was at each firing, when
-/// the sweep's motion explains the rings.
+/// Turns of a scan stored ring by ring (KITTI), unfolded here without the generator's code: a
+/// point starts a new turn where its azimuth, counter-clockwise in [0°, 360°), falls back by
+/// more than 20° from the point before. Each point's turn.
+fn turns_of(points: &[Point]) -> Vec<usize> {
+    let az = |p: &Point| {
+        (p[1] as f64)
+            .atan2(p[0] as f64)
+            .to_degrees()
+            .rem_euclid(360.0)
+    };
+    let mut turn = 0;
+    let mut out = Vec::with_capacity(points.len());
+    for (i, p) in points.iter().enumerate() {
+        if i > 0 && az(p) < az(&points[i - 1]) - 20.0 {
+            turn += 1;
+        }
+        out.push(turn);
+    }
+    out
+}
+
+/// Per object point: its ring and native cell, against the base scan's sensor. Checks what the
+/// mode promises of every scan: each object point on its ring's beam (exactly, where the sensor
+/// is known exactly), one per cell, every
+/// removed base point in an object's cell and behind it, no kept base point in one.
+///
+/// For a base stored ring by ring, also the issue's independent invariant, read from the files
+/// alone: the output unfolds into the base's turns (object points written in their ring's
+/// turn), and every removed base point p has an object point of its own turn within 1.5 native
+/// steps of its azimuth, nearer than it and on the beam through it (vertically within what a
+/// laser 25 cm off the origin allows): no ring loses returns where the object emits none.
+///
+/// `moving` (`raycast-moving`): azimuths and ranges seen from where the sensor was at each
+/// firing, when the sweep's motion explains the rings (the rays start there).
 fn check_native_scan(base_scan: &Path, out: (&Path, &Path), anomaly: u16, moving: bool) -> usize {
     let stored = read_scan(base_scan).unwrap();
     let still = estimate(&stored).unwrap();
@@ -76,6 +105,7 @@ fn check_native_scan(base_scan: &Path, out: (&Path, &Path), anomaly: u16, moving
         .filter(|m| m.explains_the_rings());
     let seen = |p: &Point| motion.as_ref().map_or(*p, |m| m.seen_from_sensor(p));
     let base: Vec<Point> = stored.iter().map(seen).collect();
+    let ring_by_turn = still.source == lidar_ood::rings::RingSource::PointOrder;
     let sensor = match &motion {
         Some(_) => {
             lidar_ood::rings::estimate_on_rings(&base, still.ring_of.clone(), still.source).unwrap()
@@ -96,20 +126,62 @@ fn check_native_scan(base_scan: &Path, out: (&Path, &Path), anomaly: u16, moving
             ((az(p) - r.azimuth_offset_deg) / r.azimuth_step_deg).round() as i64,
         )
     };
+    let (base_turns, out_turns) = (turns_of(&stored), turns_of(&stored_out));
+    if ring_by_turn {
+        assert_eq!(
+            out_turns.last(),
+            base_turns.last(),
+            "{}: the output does not unfold into its base's turns",
+            out.0.display()
+        );
+    }
+    // Real returns lie up to half a step off their cell's centre (a tenth of KITTI's gaps are
+    // half steps), and a ray follows its cell's return: rounding an object point's azimuth
+    // names its cell only where the sensor is exact. Elsewhere the turn invariant below
+    // stands in for the cell checks.
+    let exact = sensor
+        .rings
+        .iter()
+        .all(|r| r.median_residual_deg < FLOAT32_FLOOR_DEG);
+    let mut objects = 0;
     let mut object_cells: BTreeMap<(usize, i64), f64> = BTreeMap::new();
-    for (p, l) in points.iter().zip(&labels) {
+    // Object points by turn: (azimuth, range, point), seen from the sensor.
+    let mut by_turn: BTreeMap<usize, Vec<(f64, f64, [f64; 3])>> = BTreeMap::new();
+    for (k, (p, l)) in points.iter().zip(&labels).enumerate() {
         if l.semantic() != anomaly {
             continue;
         }
-        let residual = sensor.residual_deg(p);
+        let ring = if ring_by_turn {
+            out_turns[k]
+        } else {
+            sensor.nearest_ring(p)
+        };
+        // On its ring's beam. Where the sensor is known exactly (the synthetic ones: every
+        // return on its ring's model), on the model to float32 rounding. Real returns scatter
+        // about the static models by up to 0.4° with azimuth (the sweep's motion), and a ray
+        // goes through its cell's return, so there the dataset-wide residuals (`fidelity`)
+        // and the invariant below judge it.
+        let model = &sensor.rings[ring];
+        if exact {
+            let el = (p[2] as f64)
+                .atan2((p[0] as f64).hypot(p[1] as f64))
+                .to_degrees();
+            let residual = (el - model.elevation_at(range(p))).abs();
+            assert!(
+                residual < FLOAT32_FLOOR_DEG,
+                "{}: object point {p:?} is {residual}° off the beam of its ring {ring}",
+                out.0.display()
+            );
+        }
+        let xyz = [p[0] as f64, p[1] as f64, p[2] as f64];
+        by_turn
+            .entry(ring)
+            .or_default()
+            .push((az(p), range(p), xyz));
+        let c = cell(ring, p);
+        objects += 1;
         assert!(
-            residual < FLOAT32_FLOOR_DEG,
-            "{}: object point {p:?} is {residual}° off every beam",
-            out.0.display()
-        );
-        let c = cell(sensor.nearest_ring(p), p);
-        assert!(
-            object_cells.insert(c, range(p)).is_none(),
+            object_cells.insert(c, range(p)).is_none() || !exact,
             "{}: two object points in native cell {c:?}",
             out.0.display()
         );
@@ -127,25 +199,57 @@ fn check_native_scan(base_scan: &Path, out: (&Path, &Path), anomaly: u16, moving
             continue; // no return: in no cell
         }
         let c = cell(sensor.ring_of[i] as usize, p);
-        match (
-            kept.contains(&stored[i].map(f32::to_bits)),
-            object_cells.get(&c),
-        ) {
-            (true, Some(_)) => panic!("base point {i} kept in object cell {c:?}"),
-            (false, Some(&r)) => {
-                assert!(
+        let is_kept = kept.contains(&stored[i].map(f32::to_bits));
+        removed += !is_kept as usize;
+        if exact {
+            match (is_kept, object_cells.get(&c)) {
+                (true, Some(_)) => panic!("base point {i} kept in object cell {c:?}"),
+                (false, Some(&r)) => assert!(
                     range(p) + 1e-3 >= r,
                     "base point {i} removed but in front of the object ({} < {r})",
                     range(p)
-                );
-                removed += 1;
+                ),
+                (false, None) => panic!("base point {i} removed outside every object cell"),
+                (true, None) => {}
             }
-            (false, None) => panic!("base point {i} removed outside every object cell"),
-            (true, None) => {}
+        }
+        if ring_by_turn && !is_kept {
+            let step = sensor.rings[sensor.ring_of[i] as usize].azimuth_step_deg;
+            let gap = |a: f64| {
+                let d = (a - az(p)).rem_euclid(360.0);
+                d.min(360.0 - d)
+            };
+            // On the beam through p: a laser within 25 cm of the sensor's origin puts a point
+            // t along its beam through p at most 0.25 (1 - t / |p|) m off the line from the
+            // origin through p, vertically (1 cm slack for float32 and the ring's jitter).
+            let r_p = range(p);
+            let u = [p[0] as f64 / r_p, p[1] as f64 / r_p, p[2] as f64 / r_p];
+            let up = {
+                let v = [-u[2] * u[0], -u[2] * u[1], 1.0 - u[2] * u[2]];
+                let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+                [v[0] / l, v[1] / l, v[2] / l]
+            };
+            let on_beam = |q: &[f64; 3], r: f64| {
+                let off = q[0] * up[0] + q[1] * up[1] + q[2] * up[2];
+                off.abs() <= 0.25 * (1.0 - r / r_p) + 0.01
+            };
+            let covered = by_turn.get(&base_turns[i]).is_some_and(|objs| {
+                objs.iter()
+                    .any(|(a, r, q)| gap(*a) <= 1.5 * step && *r < r_p && on_beam(q, *r))
+            });
+            assert!(
+                covered,
+                "{}: base point {i} (turn {}, azimuth {:.2}°, {:.2} m) removed, but no object \
+                 point of its turn lies within 1.5 steps of it, nearer: a hole in the ring",
+                out.0.display(),
+                base_turns[i],
+                az(p),
+                range(p)
+            );
         }
     }
-    assert_eq!(points.len(), base.len() - removed + object_cells.len());
-    object_cells.len()
+    assert_eq!(points.len(), base.len() - removed + objects);
+    objects
 }
 
 /// Every scan of a raycast dataset, checked against its base scan (`raycast-moving`: as its
@@ -198,8 +302,13 @@ fn raycast_objects_follow_the_beams_of_the_real_kitti_scans() {
         check_native_dataset(&real.join("semantickitti"), &out, 2),
         moving.object_points
     );
+    // Plain raycast casts from the still sensor, but through each cell's return where it has
+    // one (the beam went through it): there its objects bend with the moving rings too.
     let [real_still, object_still] = raycast.moving_residual_deg.unwrap();
-    assert!(object_still > 2.0 * real_still, "{raycast}");
+    assert!(
+        object_still <= 1.1 * real_still + FLOAT32_FLOOR_DEG,
+        "{raycast}"
+    );
     // The premise: the range image's rows are not the scan's rings.
     let range_image = &by_mode["range-image"];
     eprintln!("real KITTI, range-image: {range_image}");
@@ -235,6 +344,36 @@ fn raycast_objects_follow_the_beams_of_the_real_kitti_scans() {
         s(&modelnet),
     ]);
     assert!(v.contains("2 scans re-generated"), "{v}");
+}
+
+/// The issue's raycast hole: on the real KITTI scans, with objects near the sensor, a ring's
+/// returns were removed where the object emitted none on that ring (the lowest rings' beams,
+/// modelled with the upper block's laser height, passed half a ring spacing off their returns
+/// at 5 m). Over many draws, in both raycast modes, `check_native_scan`'s independent invariant
+/// (from the files' own ring order) holds on every scan.
+#[test]
+fn no_ring_loses_returns_where_the_object_emits_none_on_the_real_kitti_scans() {
+    let Some(real) = real_data() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let manifest = real_class_manifest(dir.path(), 1.0);
+    let base = real.join("semantickitti");
+    let mut scans = 0;
+    for mode in ["raycast", "raycast-moving"] {
+        for seed in 1..=8 {
+            let out = dir.path().join(format!("{mode}-{seed}"));
+            let seed = seed.to_string();
+            generate_real(
+                &manifest,
+                &real,
+                "multi",
+                &out,
+                &["--sampling", mode, "--seed", &seed],
+            );
+            check_native_dataset(&base, &out, 2);
+            scans += read_insertions(&out).unwrap().len();
+        }
+    }
+    assert_eq!(scans, 32);
 }
 
 #[test]

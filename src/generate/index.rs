@@ -4,6 +4,7 @@
 
 use std::cell::Cell;
 
+use crate::intensity::IntensityGrid;
 use crate::io::{Label, Point};
 use crate::manifest::PlacementRules;
 
@@ -143,6 +144,7 @@ impl ScanIndex {
             mean: sum / points.len().max(1) as f64,
             min: lo,
             max: hi,
+            grid: IntensityGrid::detect(points.iter().map(|p| p[3])),
         };
         self.max_instance = max_instance;
         azimuth.finish_far();

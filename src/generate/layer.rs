@@ -4,11 +4,13 @@
 
 use crate::io::Point;
 use crate::manifest::PlacementRules;
+use crate::rings::SensorEstimate;
 
 use super::index::ScanIndex;
 use super::models::PreparedMesh;
 use super::native::NativeLayer;
 use super::occlude::{ObjectLayer, PlacedSurface};
+use super::order::StoredRings;
 use super::place::Pose;
 use super::record::Rejection;
 use super::shade::BeamHit;
@@ -30,6 +32,8 @@ pub enum Layer<'w> {
         /// Reused buffers of the surface sampling.
         angles: &'w mut Vec<[f64; 2]>,
         samples: &'w mut Vec<SurfaceSample>,
+        /// The scan's own rings, when they could be estimated: where object points are written.
+        sensor: Option<&'w SensorEstimate>,
     },
     Raycast(&'w mut NativeLayer),
 }
@@ -48,6 +52,7 @@ impl Layer<'_> {
                 layer,
                 angles,
                 samples,
+                ..
             } => {
                 let triangles = &object.mesh.mesh.triangles;
                 let cell_size = layer.projection().cell_size();
@@ -72,6 +77,32 @@ impl Layer<'_> {
         match self {
             Layer::RangeImage { layer, .. } => layer.occluded_scan_points(points, index),
             Layer::Raycast(layer) => layer.occluded_scan_points(index),
+        }
+    }
+
+    /// The base scan's rings as its file stores them, if known.
+    pub fn stored_rings(&self) -> Option<StoredRings<'_>> {
+        match self {
+            Layer::RangeImage { sensor, .. } => sensor.map(|s| StoredRings {
+                ring_of: &s.ring_of,
+                source: s.source,
+            }),
+            Layer::Raycast(layer) => Some(layer.stored_rings()),
+        }
+    }
+
+    /// The ring of each of object `k`'s points (`points`, as `object_beams` gives them), in
+    /// the numbering of `stored_rings`: the ray's own ring, or for the range image's rows the
+    /// ring whose beam model lies nearest the point.
+    pub fn object_rings(&self, k: usize, points: &[[f32; 3]]) -> Vec<u16> {
+        match self {
+            Layer::RangeImage { sensor, .. } => match sensor {
+                Some(s) => (points.iter())
+                    .map(|p| s.nearest_ring(&[p[0], p[1], p[2], 0.0]) as u16)
+                    .collect(),
+                None => vec![0; points.len()],
+            },
+            Layer::Raycast(layer) => layer.object_rings(k),
         }
     }
 

@@ -13,6 +13,7 @@ pub(crate) mod layer;
 pub mod models;
 pub(crate) mod native;
 pub(crate) mod occlude;
+mod order;
 pub mod place;
 pub mod project;
 pub mod record;
@@ -466,7 +467,7 @@ fn process_scan(
         let mut rng = rng::scan_stream(run.seed, run.dataset, run.split, &s.sequence, &s.id);
         let g = generate_scan(&run.ctx, points, labels, s.tag.as_deref(), ws, &mut rng)
             .map_err(|e| e.in_scan(&s.scan))?;
-        let out = OutputScan::new(points, labels, &g.removed, &g.object_points);
+        let out = OutputScan::new(points, labels, &g.removed, &g.object_points, &g.slots);
         let (scan_sha256, label_sha256) = match files {
             Some((bin, label)) => (
                 write_atomic_hashed(bin, |w| out.write_points(w))?,
@@ -484,6 +485,7 @@ fn process_scan(
             points: out.len(),
             objects: g.objects,
             failures: g.failures,
+            intensity_resolution: g.intensity_resolution,
             scan_sha256: hex(&scan_sha256),
             label_sha256: hex(&label_sha256),
         })
@@ -555,6 +557,12 @@ fn statistics(m: &Manifest, records: &[ScanRecord]) -> Statistics {
             *failures_by_reason.entry(f.reason.to_string()).or_insert(0) += 1;
         }
     }
+    let mut intensity_resolution = BTreeMap::new();
+    for r in records {
+        if let Some(res) = &r.intensity_resolution {
+            *intensity_resolution.entry(res.clone()).or_insert(0) += 1;
+        }
+    }
     pts.sort_unstable();
     let objects = pts.len();
     Statistics {
@@ -566,6 +574,7 @@ fn statistics(m: &Manifest, records: &[ScanRecord]) -> Statistics {
         failures: failures_by_reason.values().sum(),
         failures_by_reason,
         points_per_object_median: (!pts.is_empty()).then(|| pts[pts.len() / 2]),
+        intensity_resolution,
     }
 }
 

@@ -3,9 +3,11 @@
 //! The grid comes from the scan's own sensor (`rings::estimate`): one cell per ring and
 //! azimuth step, each real point in the cell of its ring nearest its azimuth. A cell whose beam
 //! can reach a placed object casts one ray, from its laser's offset origin along its beam,
-//! against the object's mesh; the hit is the object's point there. Occlusion is §4's, per native
-//! cell: a real point of the cell nearer than the hit blocks it, the real points behind the hit
-//! are removed, and a cell without a hit keeps its points untouched.
+//! against the object's mesh; the hit is the object's point there. Where the cell holds a real
+//! return, the ray goes from the laser through it (the beam that fired there went through that
+//! point); elsewhere along the ring's model beam. Occlusion is §4's, per native cell: a real
+//! point of the cell nearer than the hit blocks it, the real points behind the hit are removed,
+//! and a cell without a hit keeps its points untouched.
 
 use parry3d::math::{Isometry, Point as PPoint, Vector};
 use parry3d::query::{Ray, RayCast};
@@ -13,17 +15,24 @@ use parry3d::query::{Ray, RayCast};
 use crate::io::Point;
 use crate::manifest::PlacementRules;
 use crate::math::{asin, atan2, hypot, sin_cos};
-use crate::rings::{SensorEstimate, SweepMotion};
+use crate::rings::{RingSource, SensorEstimate, SweepMotion};
 
 use super::azimuth::{mark_buckets, rectangle_buckets, AZIMUTH_BUCKETS};
 use super::index::ScanIndex;
 use super::layer::PlacedMesh;
+use super::order::StoredRings;
 use super::place::Pose;
 use super::record::Rejection;
 use super::shade::BeamHit;
 
 /// Longest ray cast (m): past every object a placement can hold (50 m radius, and its height).
 const MAX_RAY_M: f64 = 200.0;
+/// A cell's ray goes through its nearest real return only if that return lies within this of
+/// the ring's model beam (deg); farther off, the model's beam is cast. The return is the
+/// ring's own (by the file's order), and the ring's static model can be a degree off it: near
+/// the sweep's cut, behind the car, a motion-compensated near return is seen from up to 0.4 m
+/// away (SemanticKITTI). Only a return past a few ring spacings is taken for an outlier.
+const MAX_RETURN_OFF_BEAM_DEG: f64 = 3.0;
 
 /// One ring's beams: elevation θ, vertical offset h, and the azimuth grid offset + j step for
 /// j in `first .. first + count`, within atan2's range.
@@ -143,11 +152,13 @@ impl NativeGrid {
 pub struct NativeLayer {
     grid: NativeGrid,
     ring_of: Vec<u16>,
+    source: Option<RingSource>,
     /// Per point: its cell, `NO_CELL` (at the origin) or `NOT_YET` (not looked at).
     cell_of_point: Vec<u32>,
     /// Per cell: the nearest real point's distance from the laser, over the points looked at
-    /// (all of a cell's points once any proposal's sector covered it).
+    /// (all of a cell's points once any proposal's sector covered it), and which point it is.
     scan_min: Vec<f64>,
+    scan_nearest: Vec<u32>,
     /// Azimuth buckets of the committed objects' sectors.
     marked: Vec<bool>,
     owner: Vec<u16>,
@@ -208,6 +219,8 @@ impl NativeLayer {
         let n = self.grid.cells();
         self.scan_min.clear();
         self.scan_min.resize(n, f64::INFINITY);
+        self.scan_nearest.clear();
+        self.scan_nearest.resize(n, NO_CELL);
         self.owner.clear();
         self.owner.resize(n, 0);
         // A cell's hit is only read while an object owns it: stale ones need no clearing.
@@ -219,6 +232,7 @@ impl NativeLayer {
         self.cell_of_point.clear();
         self.cell_of_point.resize(sensor.ring_of.len(), NOT_YET);
         self.ring_of = sensor.ring_of;
+        self.source = Some(sensor.source);
         self.marked.clear();
         self.marked.resize(AZIMUTH_BUCKETS, false);
     }
@@ -242,6 +256,7 @@ impl NativeLayer {
             Some((c, r)) => {
                 if r < self.scan_min[c] {
                     self.scan_min[c] = r;
+                    self.scan_nearest[c] = i as u32;
                 }
                 c as u32
             }
@@ -273,7 +288,7 @@ impl NativeLayer {
         if self.motion.is_none() {
             self.place_points(&marked, points, index);
         }
-        self.cast_rays(object, &bounds, rules.radius_m);
+        self.cast_rays(object, &bounds, points, rules.radius_m);
         // Cells this object would win: strictly nearer than the scan (ties go to the scan)
         // and than any earlier object.
         let mut wins = 0usize;
@@ -320,30 +335,46 @@ impl NativeLayer {
         Ok(id)
     }
 
-    /// One ray per cell whose beam can reach the object's bounding volume; the hits within the
-    /// radius go to `trial`.
-    fn cast_rays(&mut self, object: &PlacedMesh, bounds: &Bounds, radius: f64) {
+    /// One ray per cell whose beam can reach the object's bounding volume (through the cell's
+    /// nearest real return, `points` as stored, when it has one near the beam); the hits within
+    /// the radius go to `trial`.
+    fn cast_rays(&mut self, object: &PlacedMesh, bounds: &Bounds, points: &[Point], radius: f64) {
         self.trial.clear();
         let Some(mesh) = object.mesh.ray_mesh() else {
             return;
         };
         let to_model = ModelFrame::new(object.pose);
+        let min_cos = MAX_RETURN_OFF_BEAM_DEG.to_radians().cos();
+        // A ray through a return leaves the model's cone by up to the same angle.
+        let slack = bounds.d_max * MAX_RETURN_OFF_BEAM_DEG.to_radians().tan();
         for ring in &self.grid.rings {
             // The ring's cone over the object's horizontal distances, against its heights.
             let (za, zb) = (
                 bounds.d_min * ring.tan_el + ring.apex,
                 bounds.d_max * ring.tan_el + ring.apex,
             );
-            if za.max(zb) < bounds.z_min || za.min(zb) > bounds.z_max {
+            if za.max(zb) + slack < bounds.z_min || za.min(zb) - slack > bounds.z_max {
                 continue;
             }
             for &(lo, hi) in bounds.azimuths.iter().flatten() {
-                for j in ring.steps_within(lo, hi) {
-                    let (mut o, d) = ring.beam(j);
+                // Half a step of slack each side: a cell's return, up to half a step off its
+                // centre, may lie on the object while the centre does not (its points are
+                // placed: the sector has a bucket of slack, more than a step).
+                for j in ring.steps_within(lo - 0.5 * ring.step, hi + 0.5 * ring.step) {
+                    let (mut o, mut d) = ring.beam(j);
                     if let Some(m) = &self.motion {
                         let at = m.position_at(ring.offset + j as f64 * ring.step);
                         o[0] += at[0];
                         o[1] += at[1];
+                    }
+                    let cell = ring.base + (j - ring.first) as usize;
+                    if let Some(&i) = self.scan_nearest.get(cell).filter(|&&i| i != NO_CELL) {
+                        let p = &points[i as usize];
+                        let v = [p[0] as f64 - o[0], p[1] as f64 - o[1], p[2] as f64 - o[2]];
+                        let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+                        if l > 0.0 && (v[0] * d[0] + v[1] * d[1] + v[2] * d[2]) >= min_cos * l {
+                            d = [v[0] / l, v[1] / l, v[2] / l];
+                        }
                     }
                     let Some((range, normal)) = to_model.cast(mesh, o, d) else {
                         continue;
@@ -357,7 +388,6 @@ impl NativeLayer {
                     if hypot(point[0] as f64, point[1] as f64) > radius {
                         continue;
                     }
-                    let cell = ring.base + (j - ring.first) as usize;
                     let hit = Hit {
                         range,
                         point,
@@ -370,17 +400,37 @@ impl NativeLayer {
         }
     }
 
-    /// The points object `id` emits at the end, in cell order, with what shading needs.
-    pub fn object_beams(&self, id: usize) -> (Vec<[f32; 3]>, Vec<BeamHit>) {
+    /// The rings of the scan as its file stores them.
+    pub fn stored_rings(&self) -> StoredRings<'_> {
+        StoredRings {
+            ring_of: &self.ring_of,
+            source: self.source.expect("prepared"),
+        }
+    }
+
+    /// The ring of each point object `id` emits, in `object_beams`'s order.
+    pub fn object_rings(&self, id: usize) -> Vec<u16> {
+        let rings = &self.grid.rings;
+        self.final_cells(id)
+            .map(|c| (rings.partition_point(|r| r.base <= c as usize) - 1) as u16)
+            .collect()
+    }
+
+    /// Object `id`'s cells at the end, ascending.
+    fn final_cells(&self, id: usize) -> impl Iterator<Item = u32> + '_ {
         let mut cells: Vec<u32> = self.cells_of[id]
             .iter()
             .copied()
             .filter(|&c| self.owner[c as usize] as usize == id + 1)
             .collect();
         cells.sort_unstable();
-        cells
-            .iter()
-            .map(|&c| {
+        cells.into_iter()
+    }
+
+    /// The points object `id` emits at the end, in cell order, with what shading needs.
+    pub fn object_beams(&self, id: usize) -> (Vec<[f32; 3]>, Vec<BeamHit>) {
+        self.final_cells(id)
+            .map(|c| {
                 let h = &self.hit[c as usize];
                 let beam = BeamHit {
                     direction: h.direction,

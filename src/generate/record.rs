@@ -15,6 +15,9 @@ pub struct ScanRecord {
     pub points: usize,
     pub objects: Vec<ObjectRecord>,
     pub failures: Vec<FailureRecord>,
+    /// The resolution object intensities were written at (§5), for a scan that drew objects.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub intensity_resolution: Option<String>,
     /// sha256 of the written scan and label files (for SHA256SUMS without re-reading them).
     pub scan_sha256: String,
     pub label_sha256: String,

@@ -1,5 +1,5 @@
 //! One scan through the protocol: `generate_scan` is the table of contents, one named call per
-//! stage (sample, index, place, occlude, re-project and shade, label, record); each stage is a
+//! stage (sample, index, place, occlude, re-project and shade, label, order, record); each stage is a
 //! module of its own with plain data in and out. The sampling mode decides only which object
 //! layer the stages use (`layer`): the range image of §4, or the scan's native grid.
 
@@ -21,6 +21,7 @@ use super::layer::{Layer, PlacedMesh};
 use super::models::{MeshCache, PreparedMesh};
 use super::native::NativeLayer;
 use super::occlude::ObjectLayer;
+use super::order::{object_slots, Slot};
 use super::place::{fit_ground, free_space, Footprint, GroundPlane, Pose};
 use super::project::Projection;
 use super::record::{FailureRecord, ObjectRecord, PoseRecord, Rejection};
@@ -45,8 +46,13 @@ pub struct GeneratedScan {
     /// Base points behind an object, ascending.
     pub removed: Vec<u32>,
     pub object_points: Vec<ObjectPoints>,
+    /// Where each object point is written among the kept base points (§6).
+    pub slots: Vec<Slot>,
     pub objects: Vec<ObjectRecord>,
     pub failures: Vec<FailureRecord>,
+    /// The resolution of the scan's intensities the objects were written at (`1/100`, `1`,
+    /// `continuous`), for a scan that drew objects.
+    pub intensity_resolution: Option<String>,
 }
 
 impl GeneratedScan {
@@ -55,8 +61,10 @@ impl GeneratedScan {
         GeneratedScan {
             removed: vec![],
             object_points: vec![],
+            slots: vec![],
             objects: vec![],
             failures: vec![],
+            intensity_resolution: None,
         }
     }
 }
@@ -69,6 +77,8 @@ pub struct Workspace {
     range_image: Option<ObjectLayer>,
     native: NativeLayer,
     index: ScanIndex,
+    /// The range image mode's estimate of the scan's rings (where object points are written).
+    sensor: Option<rings::SensorEstimate>,
     /// The placed vertices of the proposal being checked.
     placed: Vec<[f64; 3]>,
     /// The range image's surface sampling buffers.
@@ -98,18 +108,28 @@ pub fn generate_scan(
     // occlude (§4): the scan points that lie behind an object.
     let (removed, removed_per_object) = layer.occluded_scan_points(scan.points, scan.index);
     // re-project and shade (§4-5): one point per object-won cell, with its intensity.
-    let shaded: Vec<Vec<Point>> = (0..placements.len())
+    let shaded: Vec<(Vec<Point>, Vec<u16>)> = (0..placements.len())
         .map(|k| reproject_and_shade(ctx, &layer, k, &placements[k], &scan.index.intensity, rng))
         .collect();
+    // order (§6): each object point where the sensor would have written it.
+    let slots = {
+        let objects: Vec<(&[Point], &[u16])> = (shaded.iter())
+            .map(|(p, r)| (p.as_slice(), r.as_slice()))
+            .collect();
+        object_slots(layer.stored_rings(), scan.points, &objects)
+    };
     // label (§6): the anomaly label and a fresh instance id per object.
+    let shaded = shaded.into_iter().map(|(p, _)| p).collect();
     let object_points = label_objects(ctx, scan.index.max_instance, shaded)?;
     // record (§6): what insertions.jsonl says about each object.
     let objects = record_objects(&placements, &object_points, &removed_per_object);
     Ok(GeneratedScan {
         removed,
         object_points,
+        slots,
         objects,
         failures,
+        intensity_resolution: Some(scan.index.intensity.resolution()),
     })
 }
 
@@ -139,10 +159,14 @@ impl Workspace {
                 }
                 let layer = self.range_image.as_mut().expect("just made");
                 layer.reset();
+                // The scan's rings say where object points are written; a scan whose rings
+                // cannot be recovered keeps the paper's layout (objects after the scan).
+                self.sensor = rings::estimate_scan(points, tag, ctx.projection.h).ok();
                 Layer::RangeImage {
                     layer,
                     angles,
                     samples,
+                    sensor: self.sensor.as_ref(),
                 }
             }
             SamplingMode::Raycast | SamplingMode::RaycastMoving => {
@@ -353,7 +377,8 @@ impl Placer<'_, '_, '_> {
     }
 }
 
-/// Object `k`'s final cells as points on their beams, shaded (§4 emission, §5).
+/// Object `k`'s final cells as points on their beams, shaded (§4 emission, §5), with each
+/// point's ring.
 fn reproject_and_shade(
     ctx: &Context,
     layer: &Layer,
@@ -361,8 +386,9 @@ fn reproject_and_shade(
     placement: &Placement,
     scan_intensity: &ScanIntensity,
     rng: &mut ChaCha8Rng,
-) -> Vec<Point> {
+) -> (Vec<Point>, Vec<u16>) {
     let (xyz, hits) = layer.object_beams(k);
+    let rings = layer.object_rings(k, &xyz);
     let class = ctx
         .classes
         .get(&placement.object.draw.class)
@@ -373,10 +399,10 @@ fn reproject_and_shade(
         noise_fraction: ctx.classes.noise_sigma_fraction,
     };
     let intensity = object_intensity(&material, scan_intensity, &hits, rng);
-    xyz.iter()
-        .zip(&intensity)
+    let points = (xyz.iter().zip(&intensity))
         .map(|(p, &i)| [p[0], p[1], p[2], i])
-        .collect()
+        .collect();
+    (points, rings)
 }
 
 /// Each object's points with the anomaly label and its fresh instance id.

@@ -1,14 +1,26 @@
 //! Stage "shade": Lambertian intensity of object points (§5).
 
+use crate::intensity::IntensityGrid;
 use crate::math::gaussian;
 use rand_chacha::ChaCha8Rng;
 
-/// Intensity statistics of the real scan the objects go into (computed by `ScanIndex`).
-#[derive(Debug, Clone, Copy, Default)]
+/// Intensity statistics of the real scan the objects go into (computed by `ScanIndex`), and
+/// the grid its sensor writes values on (None: continuous values).
+#[derive(Debug, Clone, Default)]
 pub struct ScanIntensity {
     pub mean: f64,
     pub min: f64,
     pub max: f64,
+    pub grid: Option<IntensityGrid>,
+}
+
+impl ScanIntensity {
+    /// The grid's step as a dataset records it, `continuous` without one.
+    pub fn resolution(&self) -> String {
+        self.grid
+            .as_ref()
+            .map_or_else(|| "continuous".into(), IntensityGrid::resolution)
+    }
 }
 
 /// What an object is made of, with the table it belongs to: its ρ, the table's mean ρ̄ and
@@ -29,7 +41,8 @@ pub struct BeamHit {
 }
 
 /// i = ρ |⟨n, r̂⟩| / d², scaled so the object's mean is scan_mean · ρ / ρ̄, plus
-/// N(0, σ · scan_mean), clamped to the scan's own range (within [0, max]). One value per hit.
+/// N(0, σ · scan_mean), clamped to the scan's own range (within [0, max]), then put on the
+/// scan's intensity grid when it has one. One value per hit.
 pub fn object_intensity(
     material: &Material,
     scan: &ScanIntensity,
@@ -60,7 +73,11 @@ pub fn object_intensity(
     raw.into_iter()
         .map(|v| {
             let base = if raw_mean > 0.0 { v * gain } else { target };
-            (base + gaussian(rng, sigma)).clamp(lo, hi) as f32
+            let v = (base + gaussian(rng, sigma)).clamp(lo, hi);
+            match &scan.grid {
+                Some(grid) => grid.snap(v),
+                None => v as f32,
+            }
         })
         .collect()
 }
@@ -75,6 +92,7 @@ mod tests {
             mean: 0.3,
             min: 0.0,
             max: 0.99,
+            grid: None,
         };
         let material = Material {
             rho,

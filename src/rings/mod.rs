@@ -152,7 +152,7 @@ fn beyond_fit_range(p: &Point) -> bool {
 /// How far round a turn a point is, counter-clockwise from straight ahead, without
 /// trigonometry: the "diamond angle" in [0, 4), a quarter turn per unit, monotonic in the
 /// azimuth though not proportional to it (20° is 0.18-0.36 units).
-fn turn_progress(p: &Point) -> f64 {
+pub(crate) fn turn_progress(p: &Point) -> f64 {
     let (x, y) = (p[0] as f64, p[1] as f64);
     if x == 0.0 && y == 0.0 {
         return 0.0;
@@ -403,20 +403,34 @@ fn rank_by_median_elevation(points: &[Point], group_of: &[usize], groups: usize)
 
 /// Each ring's model (`members`: its points). A ring whose points all lie at about one range
 /// (the lowest ones, on flat ground: there el and 1 / R are tied by the ground itself) cannot
-/// tell θ from h: it takes the median h of the rings that can, and only θ is fitted.
+/// tell θ from h: it takes the median h of the (up to three) nearest rings, in ring order,
+/// that can, and only θ is fitted. Nearest, not all: a Velodyne's lasers sit in blocks at
+/// different heights (the HDL-64E's upper block about 0.21 m up, its lower one 0.10-0.16 m),
+/// and the rings that cannot tell h are the lowest of the lower block. An h off by 9 cm puts
+/// such a ring's beam half a ring spacing off at 4.6 m when it is fitted on ground 8 m away.
 fn fit_rings(points: &[Point], members: &[Vec<usize>]) -> Vec<Option<Fit>> {
     let fits: Vec<Option<Fit>> = members.iter().map(|m| fit_ring(points, m, None)).collect();
-    let mut hs: Vec<f64> = (fits.iter().flatten())
-        .filter(|f| f.conditioned)
-        .map(|f| f.h)
+    let conditioned: Vec<(usize, f64)> = (fits.iter().enumerate())
+        .filter_map(|(k, f)| f.as_ref().filter(|f| f.conditioned).map(|f| (k, f.h)))
         .collect();
-    let h0 = median(&mut hs).unwrap_or(0.0);
-    (members.iter().zip(fits))
-        .map(|(m, fit)| match fit {
+    (members.iter().zip(fits).enumerate())
+        .map(|(k, (m, fit))| match fit {
             Some(f) if f.conditioned => Some(f),
-            _ => fit_ring(points, m, Some(h0)),
+            _ => fit_ring(points, m, Some(nearest_offset(&conditioned, k))),
         })
         .collect()
+}
+
+/// The median h of the (up to three) rings of `conditioned` (ring, h) nearest ring `k` in ring
+/// order, nearer index first on ties; 0 when no ring tells its h.
+fn nearest_offset(conditioned: &[(usize, f64)], k: usize) -> f64 {
+    let mut by_distance: Vec<(usize, usize, f64)> = conditioned
+        .iter()
+        .map(|&(j, h)| (j.abs_diff(k), j, h))
+        .collect();
+    by_distance.sort_by_key(|&(d, j, _)| (d, j));
+    let mut hs: Vec<f64> = by_distance.iter().take(3).map(|&(_, _, h)| h).collect();
+    median(&mut hs).unwrap_or(0.0)
 }
 
 /// A ring's fitted beam model.
@@ -668,5 +682,30 @@ impl SensorEstimate {
             }
         }
         ratios
+    }
+}
+
+#[cfg(test)]
+mod offset_tests {
+    use super::nearest_offset;
+
+    #[test]
+    fn a_ring_that_cannot_tell_its_offset_takes_its_neighbours_block() {
+        // Upper block 0.21 m (rings 0-3), lower block 0.11-0.12 m (rings 4-6), rings 7-9 on
+        // flat ground: they take the lower block's, not the median of all.
+        let c = [
+            (0, 0.21),
+            (1, 0.21),
+            (2, 0.21),
+            (3, 0.21),
+            (4, 0.12),
+            (5, 0.11),
+            (6, 0.115),
+        ];
+        assert_eq!(nearest_offset(&c, 8), 0.115);
+        assert_eq!(nearest_offset(&c, 9), 0.115);
+        // Between two blocks: the three nearest, the lower index first on ties.
+        assert_eq!(nearest_offset(&[(0, 0.2), (4, 0.1), (8, 0.3)], 2), 0.2);
+        assert_eq!(nearest_offset(&[], 2), 0.0);
     }
 }

@@ -184,14 +184,24 @@ pub fn check_scan(
     let n_obj: usize = objects.iter().map(|o| o.points).sum();
     assert_eq!(op.len(), line.points, "recorded point count");
     assert_eq!(bp.len(), line.base_points, "recorded base point count");
-    let n_keep = op.len() - n_obj;
-    // Object points come last and carry the anomaly label; nothing before them does.
-    assert!(ol[..n_keep].iter().all(|l| l.semantic() != anomaly));
-    assert!(ol[n_keep..].iter().all(|l| l.semantic() == anomaly));
+    // Object points stand among the scan's, where the sensor would have written them; each
+    // object's points in the file's order.
+    let is_object: Vec<bool> = ol.iter().map(|l| l.semantic() == anomaly).collect();
+    assert_eq!(is_object.iter().filter(|&&o| o).count(), n_obj);
+    let kept: Vec<([f32; 4], Label)> = (op.iter().zip(&ol).zip(&is_object))
+        .filter(|(_, &o)| !o)
+        .map(|((p, l), _)| (*p, *l))
+        .collect();
+    let by_instance = |inst: u16| -> Vec<([f32; 4], Label)> {
+        (op.iter().zip(&ol))
+            .filter(|(_, l)| l.semantic() == anomaly && l.instance() == inst)
+            .map(|(p, l)| (*p, *l))
+            .collect()
+    };
     // Surviving scan points: the base points in order, byte for byte, with their labels.
     let mut removed = vec![true; bp.len()];
     let mut j = 0;
-    for (p, l) in op[..n_keep].iter().zip(&ol[..n_keep]) {
+    for (p, l) in kept.iter().map(|(p, l)| (p, l)) {
         while j < bp.len() && (bp[j].map(f32::to_bits) != p.map(f32::to_bits) || bl[j] != *l) {
             j += 1;
         }
@@ -204,7 +214,6 @@ pub fn check_scan(
     }
     // Fresh instance ids, one per object, above every base instance.
     let max_inst = bl.iter().map(|l| l.instance()).max().unwrap_or(0);
-    let mut start = n_keep;
     let mut object_cells: BTreeMap<usize, f64> = BTreeMap::new();
     let (imin, imax) = bp
         .iter()
@@ -227,10 +236,10 @@ pub fn check_scan(
             "{} size {size}",
             class.name
         );
-        let mut last_cell = None;
-        for k in start..start + n {
-            assert_eq!(ol[k], Label::new(anomaly, inst));
-            let p = op[k];
+        let points = by_instance(inst);
+        assert_eq!(points.len(), n, "object {inst}: recorded point count");
+        for &(p, l) in &points {
+            assert_eq!(l, Label::new(anomaly, inst));
             let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
             assert!(
                 x.hypot(y) <= m.file.placement.radius_m,
@@ -252,11 +261,6 @@ pub fn check_scan(
                 object_cells.insert(cell, r).is_none(),
                 "two object points in one cell"
             );
-            assert!(
-                last_cell.is_none_or(|c| c < cell),
-                "object points not in row-major cell order"
-            );
-            last_cell = Some(cell);
         }
         // Stands on allowed surface, clear of everything else.
         let fp = footprint(o);
@@ -307,7 +311,6 @@ pub fn check_scan(
                 );
             }
         }
-        start += n;
     }
     for (a, oa) in objects.iter().enumerate() {
         for ob in &objects[a + 1..] {

@@ -1,0 +1,206 @@
+//! Stage "order": where in the file the sensor would have written each object point (§6).
+//!
+//! A scan stores its points in the sensor's order: SemanticKITTI one counter-clockwise turn per
+//! ring from straight ahead, SemanticPOSS its tag grid row by row. Object points appended after
+//! the scan's are found by their position in the file alone, and a scan read by ring unfolding
+//! no longer looks like a scan. Each object point is therefore written inside its ring's run of
+//! points, at its place along the turn; the kept scan points keep their order and bytes.
+//! Scans in any other order (nuScenes's firings, which have a fixed slot per laser and azimuth,
+//! or points in no known order) keep the paper's layout: object points after the scan's.
+
+use crate::io::Point;
+use crate::rings::{turn_progress, RingSource};
+
+/// Where one object point is written: before base point `before` (the base's length: at the
+/// end), as point `index` of object `object`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Slot {
+    pub before: u32,
+    pub object: u32,
+    pub index: u32,
+}
+
+/// The rings of a base scan as its file stores them.
+#[derive(Debug, Clone, Copy)]
+pub struct StoredRings<'a> {
+    pub ring_of: &'a [u16],
+    pub source: RingSource,
+}
+
+/// Every object point's slot (`objects`: per object, each point's ring in the numbering of
+/// `rings`), sorted by where it is written. Without rings, or in an order this stage does not
+/// write into, every object point goes at the end, object by object.
+pub fn object_slots(
+    rings: Option<StoredRings>,
+    base: &[Point],
+    objects: &[(&[Point], &[u16])],
+) -> Vec<Slot> {
+    let runs = rings.and_then(|r| ring_runs(r, base.len()));
+    // (where, the run it belongs to, how far along it): at the boundary of two runs both may
+    // write before the same base point, the earlier run's first.
+    let mut keyed: Vec<(u32, usize, f64, Slot)> = Vec::new();
+    for (k, (points, point_rings)) in objects.iter().enumerate() {
+        for (j, (p, &ring)) in points.iter().zip(point_rings.iter()).enumerate() {
+            let slot = |before: usize| Slot {
+                before: before as u32,
+                object: k as u32,
+                index: j as u32,
+            };
+            let placed = runs
+                .as_ref()
+                .and_then(|(source, runs)| Some((source, runs.get(ring as usize)?.clone()?)));
+            let (before, run_start, key) = match placed {
+                Some((source, run)) => {
+                    let along = Along::of(*source, base, &run);
+                    let key = along.key(p);
+                    let at = run.start + base[run.clone()].partition_point(|q| along.key(q) <= key);
+                    (at, run.start, key)
+                }
+                None => (base.len(), base.len(), 0.0),
+            };
+            keyed.push((before as u32, run_start, key, slot(before)));
+        }
+    }
+    // Several object points before one base point: along the turn, then as the layer made them.
+    keyed.sort_by(|a, b| {
+        (a.0, a.1)
+            .cmp(&(b.0, b.1))
+            .then(a.2.total_cmp(&b.2))
+            .then((a.3.object, a.3.index).cmp(&(b.3.object, b.3.index)))
+    });
+    keyed.into_iter().map(|(_, _, _, s)| s).collect()
+}
+
+/// Each ring's run of base points, when the file stores every ring as one contiguous run (ring
+/// by ring, or row by row of a tag grid); None otherwise (firing by firing, no known order).
+#[allow(clippy::type_complexity)]
+fn ring_runs(
+    rings: StoredRings,
+    n: usize,
+) -> Option<(RingSource, Vec<Option<std::ops::Range<usize>>>)> {
+    if !matches!(rings.source, RingSource::PointOrder | RingSource::TagGrid)
+        || rings.ring_of.len() != n
+    {
+        return None;
+    }
+    let count = rings.ring_of.iter().map(|&r| r as usize + 1).max()?;
+    let mut runs: Vec<Option<std::ops::Range<usize>>> = vec![None; count];
+    let mut i = 0;
+    while i < n {
+        let r = rings.ring_of[i] as usize;
+        let start = i;
+        while i < n && rings.ring_of[i] as usize == r {
+            i += 1;
+        }
+        if runs[r].is_some() {
+            return None; // a ring in two pieces: not ring by ring
+        }
+        runs[r] = Some(start..i);
+    }
+    Some((rings.source, runs))
+}
+
+/// About 0.1° of turn progress ("diamond" units: 0.009-0.017 per degree), half a
+/// SemanticPOSS step: a point this little before a row's first return is in that return's
+/// cell, a point farther before it ends the row.
+const ROW_START_SLACK: f64 = 0.0015;
+
+/// How far along its ring's run a point lies, increasing through the run.
+enum Along {
+    /// KITTI: counter-clockwise from straight ahead (a turn starts there).
+    FromAhead,
+    /// A tag grid's row: from the run's first point, in the direction the row runs.
+    FromFirst { first: f64, sign: f64 },
+}
+
+impl Along {
+    fn of(source: RingSource, base: &[Point], run: &std::ops::Range<usize>) -> Along {
+        if source == RingSource::PointOrder {
+            return Along::FromAhead;
+        }
+        let first = turn_progress(&base[run.start]);
+        // A row a quarter of the way along lies a quarter turn on, one way or the other.
+        let probe = turn_progress(&base[run.start + run.len() / 4]);
+        let sign = if (probe - first).rem_euclid(4.0) < 2.0 {
+            1.0
+        } else {
+            -1.0
+        };
+        Along::FromFirst { first, sign }
+    }
+
+    fn key(&self, p: &Point) -> f64 {
+        match *self {
+            Along::FromAhead => turn_progress(p),
+            // A point a little before the first (in the first's cell, whose return it may
+            // replace) goes first, not after the last.
+            Along::FromFirst { first, sign } => {
+                (sign * (turn_progress(p) - first) + ROW_START_SLACK).rem_euclid(4.0)
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at(az_deg: f64, r: f32) -> Point {
+        let a = az_deg.to_radians();
+        [r * a.cos() as f32, r * a.sin() as f32, 0.0, 0.1]
+    }
+
+    #[test]
+    fn object_points_go_inside_their_rings_turn_at_their_azimuth() {
+        // Two KITTI turns (ring 0: 10..350°, ring 1: 5..355°), 5° apart.
+        let mut base: Vec<Point> = (0..69).map(|k| at(10.0 + 5.0 * k as f64, 10.0)).collect();
+        base.extend((0..71).map(|k| at(5.0 + 5.0 * k as f64, 10.0)));
+        let ring_of: Vec<u16> = (0..base.len()).map(|i| (i >= 69) as u16).collect();
+        let rings = StoredRings {
+            ring_of: &ring_of,
+            source: RingSource::PointOrder,
+        };
+        // Object 0 on ring 1 at 17°, 12° and 2° (before its first); object 1 on ring 0 at 352°
+        // (after its last) and at 3° (before its first).
+        let o0 = [at(17.0, 5.0), at(12.0, 5.0), at(2.0, 5.0)];
+        let o1 = [at(352.0, 5.0), at(3.0, 5.0)];
+        let slots = object_slots(Some(rings), &base, &[(&o0, &[1, 1, 1]), (&o1, &[0, 0])]);
+        let got: Vec<(u32, u32, u32)> = slots
+            .iter()
+            .map(|s| (s.before, s.object, s.index))
+            .collect();
+        // Ring 1 starts at 69 (5°): 12° goes before 71 (10° is 70, 15° is 71) and 17° before
+        // 72. Before 69 both ring 0's 352° and ring 1's 2° are written: ring 0's first.
+        assert_eq!(
+            got,
+            vec![(0, 1, 1), (69, 1, 0), (69, 0, 2), (71, 0, 1), (72, 0, 0)]
+        );
+        // No rings, or firings: at the end, object by object.
+        let end = object_slots(None, &base, &[(&o0, &[1, 1]), (&o1, &[0, 0])]);
+        assert!(end.iter().all(|s| s.before == 140));
+        assert_eq!((end[0].object, end[0].index, end[3].object), (0, 0, 1));
+        let firing = StoredRings {
+            ring_of: &ring_of,
+            source: RingSource::FiringOrder,
+        };
+        assert!(object_slots(Some(firing), &base, &[(&o0, &[1, 1])])
+            .iter()
+            .all(|s| s.before == 140));
+    }
+
+    #[test]
+    fn a_tag_grid_row_is_followed_in_the_direction_it_runs() {
+        // One row running clockwise from 100°: 100, 95, ..., -245 (= 115°).
+        let base: Vec<Point> = (0..70).map(|k| at(100.0 - 5.0 * k as f64, 10.0)).collect();
+        let ring_of = vec![0u16; base.len()];
+        let rings = StoredRings {
+            ring_of: &ring_of,
+            source: RingSource::TagGrid,
+        };
+        let o = [at(92.0, 4.0), at(-10.0, 4.0)];
+        let slots = object_slots(Some(rings), &base, &[(&o, &[0, 0])]);
+        // 92° comes after 95° (index 1), before 90° (index 2); -10° after -10° (index 22).
+        assert_eq!(slots[0].before, 2);
+        assert_eq!(slots[1].before, 23);
+    }
+}
