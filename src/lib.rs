@@ -3,6 +3,7 @@
 //! What it implements is `PROTOCOL.md` (the code cites its sections as §N); dataset differences
 //! live in `manifests/`.
 
+pub mod audit;
 pub mod baselines;
 pub mod dataset;
 pub mod error;

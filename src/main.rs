@@ -19,6 +19,7 @@ enum Command {
     Visualize(cmd::visualize::Args),
     Verify(cmd::verify::Args),
     Stats(cmd::stats::Args),
+    Audit(cmd::audit::Args),
 }
 
 fn main() {
@@ -38,6 +39,7 @@ fn main() {
         Command::Visualize(a) => cmd::visualize::run(a),
         Command::Verify(a) => cmd::verify::run(a),
         Command::Stats(a) => cmd::stats::run(a),
+        Command::Audit(a) => cmd::audit::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {e}");

@@ -19,6 +19,8 @@ fn demo_outputs_pass_the_generator_and_scorer_checks() {
         "height",
         "objects per scan",
         "figures (single against multi)",
+        "trivial detector",
+        "intensity-rarity",
         "AUROC",
         "Rerun recording",
     ] {

@@ -67,6 +67,13 @@ pub fn run(args: Args) -> lidar_ood::Result<()> {
         ],
     };
     print!("\n{report}");
+    // How well rules of one line find the multi split's objects from what the sensor writes.
+    let multi = Dataset::open(
+        &args.out.join("semantickitti-ood-multi"),
+        None,
+        manifest.labels.clone(),
+    )?;
+    print!("\n{}", lidar_ood::audit::audit(&multi, None)?);
     let figures = args.out.join("figures");
     lidar_ood::stats::figures::write_figures(&report.datasets, &figures)?;
     println!("figures (single against multi): {}", figures.display());

@@ -1,5 +1,6 @@
 //! One file per subcommand, each thin over the library: parse, call, print.
 
+pub mod audit;
 pub mod demo;
 pub mod generate;
 pub mod inspect;

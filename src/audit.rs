@@ -1,0 +1,363 @@
+//! `lidar-ood audit`: how well a rule of one line finds a dataset's anomalies from what the
+//! sensor writes alone (values, order, spacing, smoothness), not from shape. A benchmark is only
+//! as valid as the hardest way to solve it: each detector here is a method anyone could submit,
+//! scored by the code that scores every method (`score::PointPools`, the STU protocol), so its
+//! row reads beside a published method's.
+//!
+//! Each detector sees one output scan at a time, its points in file order, and gives every
+//! point a score; higher = more anomalous in the detector's own direction. A rule may work
+//! either way round (an inserted point may be too regular or too irregular), so each is scored
+//! both ways and the better one is reported, with its sign.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::error::Result;
+use crate::io::{read_labeled_scan, write_atomic_hashed, Point};
+use crate::score::curve::PointMetrics;
+use crate::score::{evaluated_bins, stu_range, Dataset, PointPools, Protocol};
+
+/// One trivial detector: its name, the rule in words, and the rule.
+pub struct Detector {
+    pub name: &'static str,
+    pub rule: &'static str,
+    score: fn(&[Point]) -> Vec<f32>,
+}
+
+/// The detectors `audit` runs, each of one line of thought.
+pub fn detectors() -> Vec<Detector> {
+    vec![
+        Detector {
+            name: "intensity-rarity",
+            rule: "1 / how many points of the scan share this exact intensity value",
+            score: intensity_rarity,
+        },
+        Detector {
+            name: "file-position",
+            rule: "position in the file / its length",
+            score: file_position,
+        },
+        Detector {
+            name: "azimuth-gap-regularity",
+            rule: "-| gap to the next point's azimuth - gap from the previous one | (file order)",
+            score: azimuth_gap_regularity,
+        },
+        Detector {
+            name: "smoothness",
+            rule: "-distance from the chord of its two file-order neighbours",
+            score: smoothness,
+        },
+        Detector {
+            name: "zero-intensity",
+            rule: "intensity is not exactly 0",
+            score: nonzero_intensity,
+        },
+        Detector {
+            name: "intensity-for-range",
+            rule: "| intensity - the scan's median intensity at that range (1 m bins) |",
+            score: intensity_for_range,
+        },
+        Detector {
+            name: "intensity-step",
+            rule: "distance of the intensity from the nearest multiple of the smallest step \
+                   between the values holding 90 % of the scan's points",
+            score: intensity_off_step,
+        },
+    ]
+}
+
+fn intensity_rarity(points: &[Point]) -> Vec<f32> {
+    let mut count: HashMap<u32, u32> = HashMap::new();
+    for p in points {
+        *count.entry(p[3].to_bits()).or_insert(0) += 1;
+    }
+    points
+        .iter()
+        .map(|p| 1.0 / count[&p[3].to_bits()] as f32)
+        .collect()
+}
+
+fn file_position(points: &[Point]) -> Vec<f32> {
+    let n = points.len().max(1) as f64;
+    (0..points.len()).map(|i| (i as f64 / n) as f32).collect()
+}
+
+fn azimuth(p: &Point) -> f64 {
+    (p[1] as f64).atan2(p[0] as f64)
+}
+
+/// The signed azimuth step from `a` to `b`, within (-π, π].
+fn step(a: f64, b: f64) -> f64 {
+    let d = (b - a).rem_euclid(std::f64::consts::TAU);
+    if d > std::f64::consts::PI {
+        d - std::f64::consts::TAU
+    } else {
+        d
+    }
+}
+
+/// Each inner point with its two file-order neighbours; an end point scores as its neighbour.
+fn with_neighbours(points: &[Point], f: impl Fn(&Point, &Point, &Point) -> f64) -> Vec<f32> {
+    let n = points.len();
+    if n < 3 {
+        return vec![0.0; n];
+    }
+    (0..n)
+        .map(|i| {
+            let b = i.clamp(1, n - 2);
+            f(&points[b - 1], &points[b], &points[b + 1]) as f32
+        })
+        .collect()
+}
+
+fn azimuth_gap_regularity(points: &[Point]) -> Vec<f32> {
+    with_neighbours(points, |a, b, c| {
+        let (g1, g2) = (step(azimuth(a), azimuth(b)), step(azimuth(b), azimuth(c)));
+        -(g2 - g1).abs()
+    })
+}
+
+fn smoothness(points: &[Point]) -> Vec<f32> {
+    with_neighbours(points, |a, b, c| {
+        let m = |k: usize| (a[k] as f64 + c[k] as f64) / 2.0 - b[k] as f64;
+        -(m(0) * m(0) + m(1) * m(1) + m(2) * m(2)).sqrt()
+    })
+}
+
+fn nonzero_intensity(points: &[Point]) -> Vec<f32> {
+    points
+        .iter()
+        .map(|p| if p[3] != 0.0 { 1.0 } else { 0.0 })
+        .collect()
+}
+
+fn intensity_for_range(points: &[Point]) -> Vec<f32> {
+    let bin = |p: &Point| (stu_range(p) as usize).min(200);
+    let mut by_bin: Vec<Vec<f32>> = vec![Vec::new(); 201];
+    for p in points {
+        by_bin[bin(p)].push(p[3]);
+    }
+    let medians: Vec<f32> = by_bin
+        .iter_mut()
+        .map(|v| {
+            if v.is_empty() {
+                return 0.0;
+            }
+            let mid = v.len() / 2;
+            *v.select_nth_unstable_by(mid, f32::total_cmp).1
+        })
+        .collect();
+    points
+        .iter()
+        .map(|p| (p[3] - medians[bin(p)]).abs())
+        .collect()
+}
+
+fn intensity_off_step(points: &[Point]) -> Vec<f32> {
+    // The step is read off the values most of the scan uses (those holding 90 % of its
+    // points), so a few off-step values do not hide it.
+    let mut count: HashMap<u32, usize> = HashMap::new();
+    for p in points {
+        *count.entry(p[3].to_bits()).or_insert(0) += 1;
+    }
+    let mut by_count: Vec<(usize, f32)> = count
+        .iter()
+        .map(|(&b, &c)| (c, f32::from_bits(b)))
+        .collect();
+    by_count.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.total_cmp(&b.1)));
+    let (mut covered, mut values) = (0, Vec::new());
+    for (c, v) in by_count {
+        if covered * 10 >= points.len() * 9 {
+            break;
+        }
+        covered += c;
+        values.push(v as f64);
+    }
+    values.sort_by(f64::total_cmp);
+    let gap = values
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .filter(|g| *g > 1e-6)
+        .fold(f64::INFINITY, f64::min);
+    if !gap.is_finite() {
+        return vec![0.0; points.len()];
+    }
+    points
+        .iter()
+        .map(|p| {
+            let s = p[3] as f64 / gap;
+            ((s - s.round()).abs() * gap) as f32
+        })
+        .collect()
+}
+
+/// One detector's result, in the better of its two directions.
+#[derive(Debug, Clone, Serialize)]
+pub struct DetectorResult {
+    pub name: String,
+    pub rule: String,
+    /// +1: the rule as written; -1: its opposite scored better.
+    pub direction: i8,
+    #[serde(flatten)]
+    pub metrics: PointMetrics,
+}
+
+/// What `audit` found in a dataset.
+#[derive(Debug, Clone, Serialize)]
+pub struct AuditReport {
+    pub dataset: String,
+    pub scans: usize,
+    pub scans_scored: usize,
+    /// The AP of a rule that knows nothing: the anomaly share of the evaluated points (%).
+    pub chance_ap: f64,
+    pub detectors: Vec<DetectorResult>,
+}
+
+/// Run every detector over `root` (a generated dataset, or any SemanticKITTI-layout folder
+/// given its `dataset.json`-less manifest through `labels`), STU protocol. With
+/// `predictions`, each detector's scores are also written there as a method folder
+/// (`<predictions>/<detector>/sequences/<seq>/scores/<id>.bin`) that `lidar-ood score` reads.
+pub fn audit(ds: &Dataset, predictions: Option<&Path>) -> Result<AuditReport> {
+    let dets = detectors();
+    // Per scan, per detector and direction: the pools (appended in scan order afterwards).
+    let per_scan: Vec<Option<Vec<[PointPools; 2]>>> = ds
+        .scans
+        .par_iter()
+        .map(|s| -> Result<Option<Vec<[PointPools; 2]>>> {
+            let (points, labels) = read_labeled_scan(&s.scan, &s.labels)?;
+            let scores: Vec<Vec<f32>> = dets.iter().map(|d| (d.score)(&points)).collect();
+            if let Some(dir) = predictions {
+                for (d, sc) in dets.iter().zip(&scores) {
+                    let p = dir
+                        .join(d.name)
+                        .join("sequences")
+                        .join(&s.sequence)
+                        .join("scores")
+                        .join(format!("{}.bin", s.id));
+                    write_atomic_hashed(&p, |w| w.write_all(bytemuck::cast_slice(sc)))?;
+                }
+            }
+            let Some(bins) = evaluated_bins(
+                points.len(),
+                |k| stu_range(&points[k]),
+                |k| labels[k].semantic(),
+                ds.anomaly_label,
+                Protocol::Stu,
+            ) else {
+                return Ok(None);
+            };
+            Ok(Some(
+                scores
+                    .iter()
+                    .map(|sc| {
+                        let neg: Vec<f32> = sc.iter().map(|v| -v).collect();
+                        let mut pools = [PointPools::new(), PointPools::new()];
+                        pools[0].add_labelled(&bins, &labels, ds.anomaly_label, sc);
+                        pools[1].add_labelled(&bins, &labels, ds.anomaly_label, &neg);
+                        pools
+                    })
+                    .collect(),
+            ))
+        })
+        .collect::<Result<_>>()?;
+    let scans_scored = per_scan.iter().flatten().count();
+    let mut pooled: Vec<[PointPools; 2]> = (0..dets.len())
+        .map(|_| [PointPools::new(), PointPools::new()])
+        .collect();
+    for scan in per_scan.into_iter().flatten() {
+        for (dst, src) in pooled.iter_mut().zip(scan) {
+            let [a, b] = src;
+            dst[0].append(a);
+            dst[1].append(b);
+        }
+    }
+    let mut chance_ap = 0.0;
+    let detectors = (dets.iter().zip(pooled))
+        .map(|(d, [mut plus, mut minus])| {
+            let (p, _) = plus.metrics();
+            let (m, _) = minus.metrics();
+            let total = (p.positives + p.negatives).max(1) as f64;
+            chance_ap = 100.0 * p.positives as f64 / total;
+            let better_minus = m.auroc.unwrap_or(0.0) > p.auroc.unwrap_or(0.0);
+            DetectorResult {
+                name: d.name.into(),
+                rule: d.rule.into(),
+                direction: if better_minus { -1 } else { 1 },
+                metrics: if better_minus { m } else { p },
+            }
+        })
+        .collect();
+    Ok(AuditReport {
+        dataset: ds.root.display().to_string(),
+        scans: ds.scans.len(),
+        scans_scored,
+        chance_ap,
+        detectors,
+    })
+}
+
+impl std::fmt::Display for AuditReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "audit of {}: {} scans ({} scored, STU protocol); chance AP {:.2} %",
+            self.dataset, self.scans, self.scans_scored, self.chance_ap
+        )?;
+        writeln!(
+            f,
+            "{:<24} {:>4} {:>7} {:>7} {:>7}  rule",
+            "trivial detector", "dir", "AUROC", "FPR@95", "AP"
+        )?;
+        let pct = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
+        for d in &self.detectors {
+            writeln!(
+                f,
+                "{:<24} {:>4} {:>7} {:>7} {:>7}  {}",
+                d.name,
+                if d.direction > 0 { "+" } else { "-" },
+                pct(d.metrics.auroc),
+                pct(d.metrics.fpr95),
+                pct(d.metrics.ap),
+                d.rule
+            )?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_detector_reads_what_its_rule_says() {
+        // A ring of 72 points 5° apart on a 0.01 intensity grid, one at 0, and a last point off
+        // the grid, off the ring.
+        let mut pts: Vec<Point> = (0..72)
+            .map(|k| {
+                let a = (k as f64 * 5.0f64).to_radians();
+                let i = (k % 36) as f32 / 100.0 + 0.01;
+                [10.0 * a.cos() as f32, 10.0 * a.sin() as f32, 0.0, i]
+            })
+            .collect();
+        pts[4][3] = 0.0;
+        pts.push([0.0, 3.0, 2.0, 0.33333]);
+        let rare = intensity_rarity(&pts);
+        assert_eq!(rare[72], 1.0);
+        assert_eq!(rare[0], 0.5, "two points share each grid value");
+        assert_eq!(file_position(&pts)[72], 72.0 / 73.0);
+        let reg = azimuth_gap_regularity(&pts);
+        assert!(reg[2].abs() < 1e-6, "evenly spaced: {}", reg[2]);
+        assert!(reg[72] < reg[2]);
+        let smooth = smoothness(&pts);
+        assert!(smooth[71] < smooth[2]);
+        assert_eq!(nonzero_intensity(&pts)[4], 0.0);
+        assert_eq!(nonzero_intensity(&pts)[3], 1.0);
+        let off = intensity_off_step(&pts);
+        assert!(off[72] > 1e-3 && off[0] < 1e-6, "{:?}", &off[70..]);
+        assert_eq!(intensity_for_range(&pts).len(), 73);
+    }
+}
