@@ -152,3 +152,69 @@ fn a_real_sweep_laid_out_as_nuscenes2kitti_writes_it() {
         "only {placed} objects placed on the real sweep"
     );
 }
+
+/// The real sweep is stored firing by firing (a slot per laser and firing, nuScenes's own
+/// order). In the raycast modes every object point takes the slot of the point it hides (or of
+/// the no-return placeholder there), so an output sweep is its base point for point, with object
+/// points in some slots: the same length, the same period, the same rings; its intensities on
+/// the sweep's own grid (whole numbers, or k / 255 normalised).
+#[test]
+fn raycast_objects_take_the_slots_of_a_real_sweeps_firings() {
+    let Some(real) = real_data() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let manifest = real_class_manifest_for(dir.path(), "nuscenes-ood", 1.0);
+    let modelnet = real.join("modelnet");
+    let mut objects = 0;
+    for normalize in [false, true] {
+        let base = dir.path().join(format!("base-{normalize}"));
+        convert_sweep(&real, &base, normalize);
+        let bin = base.join("0003/velodyne/000000.bin");
+        let stored = read_scan(&bin).unwrap();
+        let sensor = lidar_ood::rings::estimate(&stored).unwrap();
+        assert_eq!(sensor.source, lidar_ood::rings::RingSource::FiringOrder);
+        let values: std::collections::BTreeSet<u32> =
+            stored.iter().map(|p| p[3].to_bits()).collect();
+        for mode in ["raycast", "raycast-moving"] {
+            for seed in ["1", "2", "3"] {
+                let out = dir.path().join(format!("{normalize}-{mode}-{seed}"));
+                let mut a = generate_cmd(s(&manifest), "multi", &base, &modelnet, &out);
+                a.extend(["--sequences", "0003", "--sampling", mode, "--seed", seed]);
+                run_ok(&a);
+                let o = out.join("sequences/0003");
+                let (pts, labels) = lidar_ood::io::read_labeled_scan(
+                    &o.join("velodyne/000000.bin"),
+                    &o.join("labels/000000.label"),
+                )
+                .unwrap();
+                assert_eq!(pts.len(), stored.len(), "{mode}: the sweep's length");
+                for (i, (p, l)) in pts.iter().zip(&labels).enumerate() {
+                    if l.semantic() == 100 {
+                        objects += 1;
+                        assert!(
+                            values.contains(&p[3].to_bits()),
+                            "{mode}: intensity {} is not one the sweep writes",
+                            p[3]
+                        );
+                    } else {
+                        assert_eq!(p, &stored[i], "{mode}: slot {i} moved");
+                    }
+                }
+                let again = lidar_ood::rings::estimate(&pts).unwrap();
+                assert_eq!(again.source, sensor.source);
+                assert_eq!(again.rings.len(), sensor.rings.len());
+                for (a, b) in again.rings.iter().zip(&sensor.rings) {
+                    assert!(
+                        (a.elevation_deg - b.elevation_deg).abs() < 0.02,
+                        "{mode}: ring at {} read back at {}",
+                        b.elevation_deg,
+                        a.elevation_deg
+                    );
+                }
+            }
+        }
+    }
+    assert!(
+        objects >= 100,
+        "only {objects} object points on the real sweep"
+    );
+}

@@ -76,7 +76,7 @@ impl Layer<'_> {
     ) -> (Vec<u32>, Vec<usize>) {
         match self {
             Layer::RangeImage { layer, .. } => layer.occluded_scan_points(points, index),
-            Layer::Raycast(layer) => layer.occluded_scan_points(index),
+            Layer::Raycast(layer) => layer.occluded_scan_points(index, points),
         }
     }
 
@@ -103,6 +103,14 @@ impl Layer<'_> {
                 None => vec![0; points.len()],
             },
             Layer::Raycast(layer) => layer.object_rings(k),
+        }
+    }
+
+    /// In a firing-order scan, the base point whose slot each of object `k`'s points takes.
+    pub fn object_slot_points(&self, k: usize) -> Option<Vec<u32>> {
+        match self {
+            Layer::RangeImage { .. } => None,
+            Layer::Raycast(layer) => layer.object_slot_points(k),
         }
     }
 

@@ -85,6 +85,12 @@ impl RingBeams {
     }
 }
 
+/// A point nuScenes keeps for a beam without a return: at the origin.
+fn is_no_return(p: &Point) -> bool {
+    let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
+    x * x + y * y + z * z < 1e-4
+}
+
 /// The scan's native grid: its rings' beams, cell by cell.
 #[derive(Debug, Clone, Default)]
 pub struct NativeGrid {
@@ -137,7 +143,7 @@ impl NativeGrid {
     /// point at the origin (nuScenes keeps the beams without a return there).
     pub fn cell_of(&self, ring: usize, p: &Point) -> Option<(usize, f64)> {
         let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
-        if x * x + y * y + z * z < 1e-4 {
+        if is_no_return(p) {
             return None;
         }
         let r = &self.rings[ring];
@@ -159,6 +165,15 @@ pub struct NativeLayer {
     /// (all of a cell's points once any proposal's sector covered it), and which point it is.
     scan_min: Vec<f64>,
     scan_nearest: Vec<u32>,
+    /// Per cell: how many of the scan's points (returns, and in a firing-order scan its
+    /// no-return slots) are in it, saturating, and the last of them.
+    slots: Vec<u8>,
+    slot: Vec<u32>,
+    /// A scan stored firing by firing (nuScenes): its period, the number of lasers. Each of its
+    /// points is one laser's slot in one firing, an object point takes the slot of the one
+    /// point of its cell, and only cells of exactly one slot are cast (so the file keeps its
+    /// period and order).
+    firing_period: Option<usize>,
     /// Azimuth buckets of the committed objects' sectors.
     marked: Vec<bool>,
     owner: Vec<u16>,
@@ -202,7 +217,7 @@ impl NativeLayer {
         seen.clear();
         seen.extend(points.iter().map(|p| motion.seen_from_sensor(p)));
         let still = crate::rings::estimate_on_rings(&seen, sensor.ring_of, sensor.source)?;
-        self.prepare(still);
+        self.prepare_grid(still);
         self.marked.fill(true);
         for i in 0..seen.len() {
             self.place_point(i, &seen);
@@ -212,8 +227,21 @@ impl NativeLayer {
         Ok(())
     }
 
-    /// Make the layer the scan's: its grid and rings; no point is in a cell yet.
-    pub fn prepare(&mut self, sensor: SensorEstimate) {
+    /// Make the layer the scan's: its grid and rings; no return is in a cell yet (a
+    /// firing-order scan's no-return slots are, at once: they sit at the origin, in no
+    /// azimuth sector).
+    pub fn prepare(&mut self, sensor: SensorEstimate, points: &[Point]) {
+        self.prepare_grid(sensor);
+        if self.firing_period.is_some() {
+            for i in 0..points.len() {
+                if is_no_return(&points[i]) {
+                    self.place_point(i, points);
+                }
+            }
+        }
+    }
+
+    fn prepare_grid(&mut self, sensor: SensorEstimate) {
         self.motion = None;
         self.grid = NativeGrid::new(&sensor);
         let n = self.grid.cells();
@@ -221,6 +249,10 @@ impl NativeLayer {
         self.scan_min.resize(n, f64::INFINITY);
         self.scan_nearest.clear();
         self.scan_nearest.resize(n, NO_CELL);
+        self.slots.clear();
+        self.slots.resize(n, 0);
+        self.slot.clear();
+        self.slot.resize(n, NO_CELL);
         self.owner.clear();
         self.owner.resize(n, 0);
         // A cell's hit is only read while an object owns it: stale ones need no clearing.
@@ -233,6 +265,8 @@ impl NativeLayer {
         self.cell_of_point.resize(sensor.ring_of.len(), NOT_YET);
         self.ring_of = sensor.ring_of;
         self.source = Some(sensor.source);
+        self.firing_period =
+            (sensor.source == RingSource::FiringOrder).then_some(self.grid.rings.len());
         self.marked.clear();
         self.marked.resize(AZIMUTH_BUCKETS, false);
     }
@@ -252,16 +286,46 @@ impl NativeLayer {
         if self.cell_of_point[i] != NOT_YET {
             return;
         }
-        self.cell_of_point[i] = match self.grid.cell_of(self.ring_of[i] as usize, &points[i]) {
+        let ring = self.ring_of[i] as usize;
+        self.cell_of_point[i] = match self.grid.cell_of(ring, &points[i]) {
             Some((c, r)) => {
                 if r < self.scan_min[c] {
                     self.scan_min[c] = r;
                     self.scan_nearest[c] = i as u32;
                 }
+                self.take_slot(c, i);
                 c as u32
             }
-            None => NO_CELL,
+            // A firing-order scan's no-return slot: in its laser's cell at its firing's
+            // azimuth (the laser's returns of the firings around it), blocking nothing.
+            None => match self.no_return_azimuth(i, points) {
+                Some(az) => {
+                    let c = self.grid.rings[ring].cell(az);
+                    self.take_slot(c, i);
+                    c as u32
+                }
+                None => NO_CELL,
+            },
         };
+    }
+
+    fn take_slot(&mut self, c: usize, i: usize) {
+        self.slots[c] = self.slots[c].saturating_add(1);
+        self.slot[c] = i as u32;
+    }
+
+    /// Where a firing-order scan's no-return point `i` would have been: the azimuth of the
+    /// same laser's nearest return in the firings before or after (up to 4 firings away).
+    fn no_return_azimuth(&self, i: usize, points: &[Point]) -> Option<f64> {
+        let period = self.firing_period?;
+        (1..=4).find_map(|k| {
+            [i.checked_sub(k * period), Some(i + k * period)]
+                .into_iter()
+                .flatten()
+                .filter(|&j| j < points.len())
+                .find(|&j| !is_no_return(&points[j]))
+                .map(|j| atan2(points[j][1] as f64, points[j][0] as f64))
+        })
     }
 
     /// Try to add a placed object: cast the rays of every cell that can reach it. On success it
@@ -368,6 +432,11 @@ impl NativeLayer {
                         o[1] += at[1];
                     }
                     let cell = ring.base + (j - ring.first) as usize;
+                    // A firing-order scan fires once per slot: a cell of no slot has no beam,
+                    // a cell of two would emit one point for two slots.
+                    if self.firing_period.is_some() && self.slots[cell] != 1 {
+                        continue;
+                    }
                     if let Some(&i) = self.scan_nearest.get(cell).filter(|&&i| i != NO_CELL) {
                         let p = &points[i as usize];
                         let v = [p[0] as f64 - o[0], p[1] as f64 - o[1], p[2] as f64 - o[2]];
@@ -443,20 +512,47 @@ impl NativeLayer {
     }
 
     /// The real points in object-won cells (they are behind an object), ascending, and how
-    /// many each object removed.
-    pub fn occluded_scan_points(&self, index: &ScanIndex) -> (Vec<u32>, Vec<usize>) {
+    /// many each object removed; in a firing-order scan also the no-return slots objects took
+    /// (the beam now returns from the object).
+    pub fn occluded_scan_points(
+        &self,
+        index: &ScanIndex,
+        points: &[Point],
+    ) -> (Vec<u32>, Vec<usize>) {
         let mut removed = Vec::new();
         let mut per_object = vec![0; self.cells_of.len()];
         let marked: &[bool; AZIMUTH_BUCKETS] = self.marked.as_slice().try_into().expect("sized");
         index.points_in(marked, |i| {
             let c = self.cell_of_point[i];
-            if c < NOT_YET && self.owner[c as usize] != 0 {
+            if c < NOT_YET && self.owner[c as usize] != 0 && !is_no_return(&points[i]) {
                 removed.push(i as u32);
                 per_object[self.owner[c as usize] as usize - 1] += 1;
             }
         });
+        if self.firing_period.is_some() {
+            for (id, count) in per_object.iter_mut().enumerate() {
+                for c in self.final_cells(id) {
+                    let i = self.slot[c as usize];
+                    if is_no_return(&points[i as usize]) {
+                        removed.push(i);
+                        *count += 1;
+                    }
+                }
+            }
+        }
         removed.sort_unstable();
         (removed, per_object)
+    }
+
+    /// In a firing-order scan, the point whose slot each of object `id`'s points takes (in
+    /// `object_beams`'s order); None in any other order.
+    pub fn object_slot_points(&self, id: usize) -> Option<Vec<u32>> {
+        self.firing_period?;
+        Some(
+            self.final_cells(id)
+                .map(|c| self.slot[c as usize])
+                .collect(),
+        )
     }
 }
 

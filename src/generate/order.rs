@@ -5,8 +5,11 @@
 //! the scan's are found by their position in the file alone, and a scan read by ring unfolding
 //! no longer looks like a scan. Each object point is therefore written inside its ring's run of
 //! points, at its place along the turn; the kept scan points keep their order and bytes.
-//! Scans in any other order (nuScenes's firings, which have a fixed slot per laser and azimuth,
-//! or points in no known order) keep the paper's layout: object points after the scan's.
+//! A scan stored firing by firing (nuScenes) has one slot per laser and firing: in the raycast
+//! modes an object point takes the slot of the one point of its cell (the return it hides, or
+//! the no-return placeholder), so the file keeps its period. The range image's points are not
+//! the scan's firings, and scans in no known order have no place to give: there object points
+//! keep the paper's layout, after the scan's.
 
 use crate::io::Point;
 use crate::rings::{turn_progress, RingSource};
@@ -27,20 +30,28 @@ pub struct StoredRings<'a> {
     pub source: RingSource,
 }
 
-/// Every object point's slot (`objects`: per object, each point's ring in the numbering of
-/// `rings`), sorted by where it is written. Without rings, or in an order this stage does not
-/// write into, every object point goes at the end, object by object.
+/// What the order stage knows of one object's points.
+pub struct ObjectOrder<'a> {
+    pub points: &'a [Point],
+    /// Each point's ring, in the numbering of `StoredRings`.
+    pub rings: &'a [u16],
+    /// In a firing-order scan, the base point whose slot each point takes.
+    pub replaces: Option<&'a [u32]>,
+}
+
+/// Every object point's slot, sorted by where it is written. Without rings, or in an order
+/// this stage does not write into, every object point goes at the end, object by object.
 pub fn object_slots(
     rings: Option<StoredRings>,
     base: &[Point],
-    objects: &[(&[Point], &[u16])],
+    objects: &[ObjectOrder],
 ) -> Vec<Slot> {
     let runs = rings.and_then(|r| ring_runs(r, base.len()));
     // (where, the run it belongs to, how far along it): at the boundary of two runs both may
     // write before the same base point, the earlier run's first.
     let mut keyed: Vec<(u32, usize, f64, Slot)> = Vec::new();
-    for (k, (points, point_rings)) in objects.iter().enumerate() {
-        for (j, (p, &ring)) in points.iter().zip(point_rings.iter()).enumerate() {
+    for (k, object) in objects.iter().enumerate() {
+        for (j, (p, &ring)) in object.points.iter().zip(object.rings).enumerate() {
             let slot = |before: usize| Slot {
                 before: before as u32,
                 object: k as u32,
@@ -49,14 +60,16 @@ pub fn object_slots(
             let placed = runs
                 .as_ref()
                 .and_then(|(source, runs)| Some((source, runs.get(ring as usize)?.clone()?)));
-            let (before, run_start, key) = match placed {
-                Some((source, run)) => {
+            let (before, run_start, key) = match (object.replaces, placed) {
+                // Written in the place of the point it replaces (which is removed).
+                (Some(replaced), _) => (replaced[j] as usize, 0, 0.0),
+                (None, Some((source, run))) => {
                     let along = Along::of(*source, base, &run);
                     let key = along.key(p);
                     let at = run.start + base[run.clone()].partition_point(|q| along.key(q) <= key);
                     (at, run.start, key)
                 }
-                None => (base.len(), base.len(), 0.0),
+                (None, None) => (base.len(), base.len(), 0.0),
             };
             keyed.push((before as u32, run_start, key, slot(before)));
         }
@@ -145,6 +158,14 @@ impl Along {
 mod tests {
     use super::*;
 
+    fn order<'a>(points: &'a [Point], rings: &'a [u16]) -> ObjectOrder<'a> {
+        ObjectOrder {
+            points,
+            rings,
+            replaces: None,
+        }
+    }
+
     fn at(az_deg: f64, r: f32) -> Point {
         let a = az_deg.to_radians();
         [r * a.cos() as f32, r * a.sin() as f32, 0.0, 0.1]
@@ -164,7 +185,11 @@ mod tests {
         // (after its last) and at 3° (before its first).
         let o0 = [at(17.0, 5.0), at(12.0, 5.0), at(2.0, 5.0)];
         let o1 = [at(352.0, 5.0), at(3.0, 5.0)];
-        let slots = object_slots(Some(rings), &base, &[(&o0, &[1, 1, 1]), (&o1, &[0, 0])]);
+        let slots = object_slots(
+            Some(rings),
+            &base,
+            &[order(&o0, &[1, 1, 1]), order(&o1, &[0, 0])],
+        );
         let got: Vec<(u32, u32, u32)> = slots
             .iter()
             .map(|s| (s.before, s.object, s.index))
@@ -176,16 +201,34 @@ mod tests {
             vec![(0, 1, 1), (69, 1, 0), (69, 0, 2), (71, 0, 1), (72, 0, 0)]
         );
         // No rings, or firings: at the end, object by object.
-        let end = object_slots(None, &base, &[(&o0, &[1, 1]), (&o1, &[0, 0])]);
+        let end = object_slots(
+            None,
+            &base,
+            &[order(&o0[..2], &[1, 1]), order(&o1, &[0, 0])],
+        );
         assert!(end.iter().all(|s| s.before == 140));
         assert_eq!((end[0].object, end[0].index, end[3].object), (0, 0, 1));
         let firing = StoredRings {
             ring_of: &ring_of,
             source: RingSource::FiringOrder,
         };
-        assert!(object_slots(Some(firing), &base, &[(&o0, &[1, 1])])
+        assert!(
+            object_slots(Some(firing), &base, &[order(&o0[..2], &[1, 1])])
+                .iter()
+                .all(|s| s.before == 140)
+        );
+        // In a firing-order raycast scan each point takes the slot of the point it replaces.
+        let replaced = [17u32, 3];
+        let o = ObjectOrder {
+            points: &o0[..2],
+            rings: &[1, 1],
+            replaces: Some(&replaced),
+        };
+        let got: Vec<(u32, u32)> = object_slots(Some(firing), &base, &[o])
             .iter()
-            .all(|s| s.before == 140));
+            .map(|s| (s.before, s.index))
+            .collect();
+        assert_eq!(got, vec![(3, 1), (17, 0)]);
     }
 
     #[test]
@@ -198,7 +241,7 @@ mod tests {
             source: RingSource::TagGrid,
         };
         let o = [at(92.0, 4.0), at(-10.0, 4.0)];
-        let slots = object_slots(Some(rings), &base, &[(&o, &[0, 0])]);
+        let slots = object_slots(Some(rings), &base, &[order(&o, &[0, 0])]);
         // 92° comes after 95° (index 1), before 90° (index 2); -10° after -10° (index 22).
         assert_eq!(slots[0].before, 2);
         assert_eq!(slots[1].before, 23);

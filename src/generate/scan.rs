@@ -21,7 +21,7 @@ use super::layer::{Layer, PlacedMesh};
 use super::models::{MeshCache, PreparedMesh};
 use super::native::NativeLayer;
 use super::occlude::ObjectLayer;
-use super::order::{object_slots, Slot};
+use super::order::{object_slots, ObjectOrder, Slot};
 use super::place::{fit_ground, free_space, Footprint, GroundPlane, Pose};
 use super::project::Projection;
 use super::record::{FailureRecord, ObjectRecord, PoseRecord, Rejection};
@@ -113,8 +113,15 @@ pub fn generate_scan(
         .collect();
     // order (§6): each object point where the sensor would have written it.
     let slots = {
-        let objects: Vec<(&[Point], &[u16])> = (shaded.iter())
-            .map(|(p, r)| (p.as_slice(), r.as_slice()))
+        let replaced: Vec<Option<Vec<u32>>> = (0..shaded.len())
+            .map(|k| layer.object_slot_points(k))
+            .collect();
+        let objects: Vec<ObjectOrder> = (shaded.iter().zip(&replaced))
+            .map(|((p, r), rep)| ObjectOrder {
+                points: p,
+                rings: r,
+                replaces: rep.as_deref(),
+            })
             .collect();
         object_slots(layer.stored_rings(), scan.points, &objects)
     };
@@ -181,7 +188,7 @@ impl Workspace {
                     .filter(|m| m.explains_the_rings());
                 match motion {
                     Some(m) => self.native.prepare_moving(sensor, m, points)?,
-                    None => self.native.prepare(sensor),
+                    None => self.native.prepare(sensor, points),
                 }
                 Layer::Raycast(&mut self.native)
             }
