@@ -61,6 +61,12 @@ pub fn detectors() -> Vec<Detector> {
             score: intensity_for_range,
         },
         Detector {
+            name: "low-elevation",
+            rule: "-elevation angle: geometry, not an artifact (objects stand on the ground, \
+                   where the lower beams look); the floor for file position",
+            score: low_elevation,
+        },
+        Detector {
             name: "intensity-step",
             rule: "distance of the intensity from the nearest multiple of the smallest step \
                    between the values holding 90 % of the scan's points",
@@ -131,6 +137,13 @@ fn nonzero_intensity(points: &[Point]) -> Vec<f32> {
     points
         .iter()
         .map(|p| if p[3] != 0.0 { 1.0 } else { 0.0 })
+        .collect()
+}
+
+fn low_elevation(points: &[Point]) -> Vec<f32> {
+    points
+        .iter()
+        .map(|p| -((p[2] as f64).atan2((p[0] as f64).hypot(p[1] as f64)) as f32))
         .collect()
 }
 
@@ -359,5 +372,6 @@ mod tests {
         let off = intensity_off_step(&pts);
         assert!(off[72] > 1e-3 && off[0] < 1e-6, "{:?}", &off[70..]);
         assert_eq!(intensity_for_range(&pts).len(), 73);
+        assert!(low_elevation(&pts)[72] < low_elevation(&pts)[0]);
     }
 }

@@ -94,6 +94,22 @@ fn no_trivial_rule_finds_the_objects_of_real_kitti_scans_by_value_or_order_but_p
         let mut a = generate_cmd(s(&manifest), "multi", &base, &modelnet, &out);
         a.extend(["--sequences", "00", "--sampling", mode]);
         run_ok(&a);
+        // Read back by ring unfolding, an output scan has its base's rings.
+        let base_sensor = lidar_ood::rings::estimate(
+            &lidar_ood::io::read_scan(&base.join("sequences/00/velodyne/000000.bin")).unwrap(),
+        )
+        .unwrap();
+        let scan = lidar_ood::io::read_scan(&out.join("sequences/00/velodyne/000000.bin")).unwrap();
+        let sensor = lidar_ood::rings::estimate(&scan).unwrap();
+        assert_eq!(sensor.rings.len(), 64, "{mode}");
+        for (a, b) in sensor.rings.iter().zip(&base_sensor.rings) {
+            assert!(
+                (a.elevation_deg - b.elevation_deg).abs() < 0.02,
+                "{mode}: ring at {} read back at {}",
+                b.elevation_deg,
+                a.elevation_deg
+            );
+        }
         let report = audit_json(&out, &[]);
         let chance = num(&report, "chance_ap");
         eprintln!("{mode}: chance AP {chance:.2} %");
