@@ -91,37 +91,15 @@ impl Layer<'_> {
         }
     }
 
-    /// The ring of each of object `k`'s points (`points`, as `object_beams` gives them), in
-    /// the numbering of `stored_rings`: the ray's own ring, or for the range image's rows the
-    /// ring whose beam model lies nearest the point.
-    pub fn object_rings(&self, k: usize, points: &[[f32; 3]]) -> Vec<u16> {
+    /// The points object `k` emits, as written, with what shading and the order stage need
+    /// of each.
+    pub fn object_beams(&self, k: usize) -> ObjectBeams {
         match self {
-            Layer::RangeImage { sensor, .. } => match sensor {
-                Some(s) => (points.iter())
-                    .map(|p| s.nearest_ring(&[p[0], p[1], p[2], 0.0]) as u16)
-                    .collect(),
-                None => vec![0; points.len()],
-            },
-            Layer::Raycast(layer) => layer.object_rings(k),
-        }
-    }
-
-    /// In a firing-order scan, the base point whose slot each of object `k`'s points takes.
-    pub fn object_slot_points(&self, k: usize) -> Option<Vec<u32>> {
-        match self {
-            Layer::RangeImage { .. } => None,
-            Layer::Raycast(layer) => layer.object_slot_points(k),
-        }
-    }
-
-    /// The points object `k` emits, as written, with what shading needs of each.
-    pub fn object_beams(&self, k: usize) -> (Vec<[f32; 3]>, Vec<BeamHit>) {
-        match self {
-            Layer::RangeImage { layer, .. } => {
+            Layer::RangeImage { layer, sensor, .. } => {
                 let proj = layer.projection();
                 // Every final cell emits its point: the layer let no cell past the radius
                 // take part.
-                layer
+                let (xyz, hits): (Vec<[f32; 3]>, Vec<BeamHit>) = layer
                     .final_cells(k)
                     .map(|(cell, range, normal)| {
                         let p = proj.reproject(cell, range);
@@ -132,9 +110,34 @@ impl Layer<'_> {
                         };
                         (proj.emitted_point(cell, range), hit)
                     })
-                    .unzip()
+                    .unzip();
+                // The range image's rows are not the scan's rings: each point's ring is the
+                // one whose beam model lies nearest it (unused without rings).
+                let rings = match sensor {
+                    Some(s) => (xyz.iter())
+                        .map(|p| s.nearest_ring(&[p[0], p[1], p[2], 0.0]) as u16)
+                        .collect(),
+                    None => vec![0; xyz.len()],
+                };
+                ObjectBeams {
+                    xyz,
+                    hits,
+                    rings,
+                    replaces: None,
+                }
             }
             Layer::Raycast(layer) => layer.object_beams(k),
         }
     }
+}
+
+/// The points one object emits, in the layer's cell order.
+pub struct ObjectBeams {
+    pub xyz: Vec<[f32; 3]>,
+    /// What shading needs of each point.
+    pub hits: Vec<BeamHit>,
+    /// Each point's ring, in the numbering of `Layer::stored_rings`.
+    pub rings: Vec<u16>,
+    /// In a firing-order scan, the base point whose slot each point takes.
+    pub replaces: Option<Vec<u32>>,
 }

@@ -19,7 +19,7 @@ use crate::rings::{RingSource, SensorEstimate, SweepMotion};
 
 use super::azimuth::{mark_buckets, rectangle_buckets, AZIMUTH_BUCKETS};
 use super::index::ScanIndex;
-use super::layer::PlacedMesh;
+use super::layer::{ObjectBeams, PlacedMesh};
 use super::order::StoredRings;
 use super::place::Pose;
 use super::record::Rejection;
@@ -477,14 +477,6 @@ impl NativeLayer {
         }
     }
 
-    /// The ring of each point object `id` emits, in `object_beams`'s order.
-    pub fn object_rings(&self, id: usize) -> Vec<u16> {
-        let rings = &self.grid.rings;
-        self.final_cells(id)
-            .map(|c| (rings.partition_point(|r| r.base <= c as usize) - 1) as u16)
-            .collect()
-    }
-
     /// Object `id`'s cells at the end, ascending.
     fn final_cells(&self, id: usize) -> impl Iterator<Item = u32> + '_ {
         let mut cells: Vec<u32> = self.cells_of[id]
@@ -496,10 +488,13 @@ impl NativeLayer {
         cells.into_iter()
     }
 
-    /// The points object `id` emits at the end, in cell order, with what shading needs.
-    pub fn object_beams(&self, id: usize) -> (Vec<[f32; 3]>, Vec<BeamHit>) {
-        self.final_cells(id)
-            .map(|c| {
+    /// The points object `id` emits at the end, in cell order, with what shading needs, their
+    /// rings and (firing order) the slots they take.
+    pub fn object_beams(&self, id: usize) -> ObjectBeams {
+        let cells: Vec<u32> = self.final_cells(id).collect();
+        let rings = &self.grid.rings;
+        let (xyz, hits) = (cells.iter())
+            .map(|&c| {
                 let h = &self.hit[c as usize];
                 let beam = BeamHit {
                     direction: h.direction,
@@ -508,7 +503,17 @@ impl NativeLayer {
                 };
                 (h.point, beam)
             })
-            .unzip()
+            .unzip();
+        ObjectBeams {
+            xyz,
+            hits,
+            rings: (cells.iter())
+                .map(|&c| (rings.partition_point(|r| r.base <= c as usize) - 1) as u16)
+                .collect(),
+            replaces: self
+                .firing_period
+                .map(|_| cells.iter().map(|&c| self.slot[c as usize]).collect()),
+        }
     }
 
     /// The real points in object-won cells (they are behind an object), ascending, and how
@@ -542,17 +547,6 @@ impl NativeLayer {
         }
         removed.sort_unstable();
         (removed, per_object)
-    }
-
-    /// In a firing-order scan, the point whose slot each of object `id`'s points takes (in
-    /// `object_beams`'s order); None in any other order.
-    pub fn object_slot_points(&self, id: usize) -> Option<Vec<u32>> {
-        self.firing_period?;
-        Some(
-            self.final_cells(id)
-                .map(|c| self.slot[c as usize])
-                .collect(),
-        )
     }
 }
 

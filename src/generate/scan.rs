@@ -108,25 +108,22 @@ pub fn generate_scan(
     // occlude (§4): the scan points that lie behind an object.
     let (removed, removed_per_object) = layer.occluded_scan_points(scan.points, scan.index);
     // re-project and shade (§4-5): one point per object-won cell, with its intensity.
-    let shaded: Vec<(Vec<Point>, Vec<u16>)> = (0..placements.len())
+    let shaded: Vec<ShadedObject> = (0..placements.len())
         .map(|k| reproject_and_shade(ctx, &layer, k, &placements[k], &scan.index.intensity, rng))
         .collect();
     // order (§6): each object point where the sensor would have written it.
     let slots = {
-        let replaced: Vec<Option<Vec<u32>>> = (0..shaded.len())
-            .map(|k| layer.object_slot_points(k))
-            .collect();
-        let objects: Vec<ObjectOrder> = (shaded.iter().zip(&replaced))
-            .map(|((p, r), rep)| ObjectOrder {
-                points: p,
-                rings: r,
-                replaces: rep.as_deref(),
+        let objects: Vec<ObjectOrder> = (shaded.iter())
+            .map(|o| ObjectOrder {
+                points: &o.points,
+                rings: &o.rings,
+                replaces: o.replaces.as_deref(),
             })
             .collect();
         object_slots(layer.stored_rings(), scan.points, &objects)
     };
     // label (§6): the anomaly label and a fresh instance id per object.
-    let shaded = shaded.into_iter().map(|(p, _)| p).collect();
+    let shaded = shaded.into_iter().map(|o| o.points).collect();
     let object_points = label_objects(ctx, scan.index.max_instance, shaded)?;
     // record (§6): what insertions.jsonl says about each object.
     let objects = record_objects(&placements, &object_points, &removed_per_object);
@@ -384,8 +381,14 @@ impl Placer<'_, '_, '_> {
     }
 }
 
-/// Object `k`'s final cells as points on their beams, shaded (§4 emission, §5), with each
-/// point's ring.
+/// An object's points, shaded, with what the order stage needs of them.
+struct ShadedObject {
+    points: Vec<Point>,
+    rings: Vec<u16>,
+    replaces: Option<Vec<u32>>,
+}
+
+/// Object `k`'s final cells as points on their beams, shaded (§4 emission, §5).
 fn reproject_and_shade(
     ctx: &Context,
     layer: &Layer,
@@ -393,9 +396,8 @@ fn reproject_and_shade(
     placement: &Placement,
     scan_intensity: &ScanIntensity,
     rng: &mut ChaCha8Rng,
-) -> (Vec<Point>, Vec<u16>) {
-    let (xyz, hits) = layer.object_beams(k);
-    let rings = layer.object_rings(k, &xyz);
+) -> ShadedObject {
+    let beams = layer.object_beams(k);
     let class = ctx
         .classes
         .get(&placement.object.draw.class)
@@ -405,11 +407,15 @@ fn reproject_and_shade(
         rho_mean: ctx.classes.rho_mean,
         noise_fraction: ctx.classes.noise_sigma_fraction,
     };
-    let intensity = object_intensity(&material, scan_intensity, &hits, rng);
-    let points = (xyz.iter().zip(&intensity))
+    let intensity = object_intensity(&material, scan_intensity, &beams.hits, rng);
+    let points = (beams.xyz.iter().zip(&intensity))
         .map(|(p, &i)| [p[0], p[1], p[2], i])
         .collect();
-    (points, rings)
+    ShadedObject {
+        points,
+        rings: beams.rings,
+        replaces: beams.replaces,
+    }
 }
 
 /// Each object's points with the anomaly label and its fresh instance id.
