@@ -188,3 +188,120 @@ fn the_detectors_are_scored_as_methods_are() {
         }
     }
 }
+
+/// The instances of `classes` (raw SemanticKITTI ids) with at least 10 points in a label file,
+/// counted here from the file itself.
+fn instances_in(labels: &Path, classes: &[u16]) -> usize {
+    let mut count = std::collections::BTreeMap::<(u16, u16), usize>::new();
+    for l in lidar_ood::io::read_labels(labels).unwrap() {
+        if l.instance() != 0 && classes.contains(&l.semantic()) {
+            *count.entry((l.semantic(), l.instance())).or_default() += 1;
+        }
+    }
+    count.values().filter(|&&n| n >= 10).count()
+}
+
+#[test]
+fn audit_base_compares_each_inserted_object_with_the_real_cars_of_its_base_scans() {
+    let Some(real) = real_data() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let base = real_base(&real, dir.path(), 12);
+    let manifest = real_class_manifest(dir.path(), 1.0);
+    let out = dir.path().join("moving");
+    let modelnet = real.join("modelnet");
+    let mut a = generate_cmd(s(&manifest), "multi", &base, &modelnet, &out);
+    a.extend(["--sequences", "00", "--sampling", "raycast-moving"]);
+    run_ok(&a);
+    let png = dir.path().join("png");
+    let report = audit_json(&out, &["--base", s(&base), "--png-dir", s(&png)]);
+    let o = &report["objects"];
+    eprintln!("{}", serde_json::to_string_pretty(&o["cues"]).unwrap());
+    eprintln!("combined {}", o["combined"]);
+    // The real objects are SemanticKITTI's panoptic things; in these scans 13 cars and a
+    // moving motorcyclist of 10+ points each, counted from the label files.
+    let things: Vec<u16> = vec![
+        10, 11, 15, 18, 20, 30, 31, 32, 252, 253, 254, 255, 256, 257, 258, 259,
+    ];
+    let expected: usize = (0..12)
+        .map(|i| {
+            instances_in(
+                &base.join(format!("sequences/00/labels/{i:06}.label")),
+                &things,
+            )
+        })
+        .sum();
+    assert_eq!(o["real"].as_u64().unwrap() as usize, expected);
+    assert_eq!(expected, 12 * 13);
+    // Every inserted object of 10+ points is there, by its own instance.
+    let inserted: usize = lidar_ood::dataset::read_insertions(&out)
+        .unwrap()
+        .iter()
+        .map(|l| {
+            let (seq, id) = l.sequence_and_id();
+            instances_in(
+                &out.join(format!("sequences/{seq}/labels/{id}.label")),
+                &[2],
+            )
+        })
+        .sum();
+    assert!(inserted > 5, "{inserted}");
+    assert_eq!(o["inserted"].as_u64().unwrap() as usize, inserted);
+    let cue = |name: &str| {
+        o["cues"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["cue"] == name)
+            .unwrap_or_else(|| panic!("no cue {name}"))
+            .clone()
+    };
+    // What the issue "Sensor effects from the scan" measured: the real cars return exact
+    // zeros, the inserted objects never do, and their surfaces are smoother; the return rate
+    // inside the silhouette is at parity.
+    let zeros = cue("zero-share");
+    assert_eq!(num(&zeros, "inserted_median"), 0.0, "{zeros}");
+    assert!(num(&zeros, "real_median") > 0.1, "{zeros}");
+    assert!(
+        num(&zeros, "auroc") > 0.9 && zeros["inserted_are"] == "lower",
+        "{zeros}"
+    );
+    let noise = cue("surface-noise");
+    assert!(
+        num(&noise, "inserted_median") < num(&noise, "real_median"),
+        "{noise}"
+    );
+    let rate = cue("return-rate");
+    assert!(
+        num(&rate, "real_median") > 0.8 && num(&rate, "inserted_median") > 0.8,
+        "{rate}"
+    );
+    let combined = num(&o["combined"], "auroc");
+    assert!(
+        combined > 0.9,
+        "the cues together tell them apart today: {combined}"
+    );
+    // The histograms: one PNG of the six cues.
+    let decoder = png::Decoder::new(std::io::BufReader::new(
+        std::fs::File::open(png.join("object-cues.png")).unwrap(),
+    ));
+    let info = decoder.read_info().unwrap();
+    assert_eq!((info.info().width, info.info().height), (1500, 900));
+    // The same numbers whatever the thread count.
+    let again = audit_json(&out, &["--base", s(&base), "--jobs", "1"]);
+    assert_eq!(again["objects"], report["objects"]);
+    // A class the label table does not have is named; a base without the labels is named.
+    let err = run_err(&[
+        "audit",
+        "--dataset",
+        s(&out),
+        "--base",
+        s(&base),
+        "--real-objects",
+        "car,chair",
+    ]);
+    assert!(err.contains("\"chair\""), "{err}");
+    let label = base.join("sequences/00/labels/000003.label");
+    std::fs::remove_file(&label).unwrap();
+    let err = run_err(&["audit", "--dataset", s(&out), "--base", s(&base)]);
+    assert!(err.contains("000003.label"), "{err}");
+}

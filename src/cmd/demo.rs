@@ -73,9 +73,15 @@ pub fn run(args: Args) -> lidar_ood::Result<()> {
         None,
         manifest.labels.clone(),
     )?;
-    print!("\n{}", lidar_ood::audit::audit(&multi, None)?);
+    let mut audit = lidar_ood::audit::audit(&multi, None)?;
+    // ... and its objects from the synthetic scans' own cars, by sensor cues.
+    audit.objects = Some(lidar_ood::audit::audit_objects(&multi.root, &base, None)?);
+    print!("\n{audit}");
     let figures = args.out.join("figures");
     lidar_ood::stats::figures::write_figures(&report.datasets, &figures)?;
+    if let Some(objects) = &audit.objects {
+        lidar_ood::audit::figures::write_object_cues(objects, &figures)?;
+    }
     println!("figures (single against multi): {}", figures.display());
     // A recording of some scans of the multi split, with the geometric baseline's scores.
     let rrd = args.out.join("demo.rrd");

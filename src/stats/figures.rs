@@ -31,7 +31,7 @@ pub struct Figure {
 }
 
 impl Figure {
-    fn blank(name: &'static str, width: u32, height: u32) -> Self {
+    pub(crate) fn blank(name: &'static str, width: u32, height: u32) -> Self {
         Figure {
             name,
             width,
@@ -58,11 +58,11 @@ impl Figure {
 }
 
 /// Series colours: the first dataset blue, the second orange (matplotlib's first two).
-const SERIES: [RGBColor; 2] = [RGBColor(31, 119, 180), RGBColor(255, 127, 14)];
-const FONT: &str = "sans-serif";
+pub(crate) const SERIES: [RGBColor; 2] = [RGBColor(31, 119, 180), RGBColor(255, 127, 14)];
+pub(crate) const FONT: &str = "sans-serif";
 
 /// DejaVu Sans, embedded, for every text: figures look the same on every machine.
-fn fonts() -> Result<()> {
+pub(crate) fn fonts() -> Result<()> {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
     let ok = *REGISTERED.get_or_init(|| {
         plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular()).is_ok()
@@ -75,7 +75,7 @@ fn fonts() -> Result<()> {
     }
 }
 
-fn draw_err<E: std::fmt::Display>(name: &'static str) -> impl Fn(E) -> Error {
+pub(crate) fn draw_err<E: std::fmt::Display>(name: &'static str) -> impl Fn(E) -> Error {
     move |e| Error::usage(format!("drawing {name}: {e}"))
 }
 
@@ -154,7 +154,7 @@ where
         .map_err(draw_err(name))
 }
 
-fn with_area(
+pub(crate) fn with_area(
     fig: &mut Figure,
     draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>) -> Result<()>,
 ) -> Result<()> {

@@ -8,6 +8,13 @@
 //! point a score; higher = more anomalous in the detector's own direction. A rule may work
 //! either way round (an inserted point may be too regular or too irregular), so each is scored
 //! both ways and the better one is reported, with its sign.
+//!
+//! With a base (`audit_objects`), each object is also compared with the real objects of the
+//! same base scans by what the sensor did to it (`objects`, `compare`).
+
+pub mod compare;
+pub mod figures;
+pub mod objects;
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -227,6 +234,69 @@ pub struct AuditReport {
     /// The AP of a rule that knows nothing: the anomaly share of the evaluated points (%).
     pub chance_ap: f64,
     pub detectors: Vec<DetectorResult>,
+    /// With a base: the objects against the real ones.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub objects: Option<ObjectAudit>,
+}
+
+/// The inserted objects of a dataset against the real objects of its base scans.
+#[derive(Debug, Clone, Serialize)]
+pub struct ObjectAudit {
+    pub base: String,
+    /// Learning classes whose instances are the real objects.
+    pub real_classes: Vec<String>,
+    /// Objects of fewer points are left out.
+    pub min_points: usize,
+    pub range_bin_m: f64,
+    pub inserted: usize,
+    pub real: usize,
+    /// Inserted objects in a range bin without a real object: left out of the comparison.
+    pub inserted_unmatched: usize,
+    pub cues: Vec<compare::CueComparison>,
+    pub combined: compare::Combined,
+    pub objects: Vec<objects::ObjectCues>,
+}
+
+/// Compare the inserted objects of the generated dataset `dataset` with the real objects of
+/// its base scans in `base`: those of `real_classes` (learning-class names), or by default the
+/// classes `manifests/real-objects.toml` names for the dataset's label table.
+pub fn audit_objects(
+    dataset: &Path,
+    base: &Path,
+    real_classes: Option<Vec<String>>,
+) -> Result<ObjectAudit> {
+    let classes = match real_classes {
+        Some(c) => c,
+        None => {
+            let table = crate::dataset::DatasetJson::read(dataset)?
+                .manifest_file(dataset)?
+                .label_table;
+            objects::real_object_classes(&table).ok_or_else(|| {
+                crate::error::Error::usage(format!(
+                    "manifests/real-objects.toml names no real-object classes for the label \
+                     table {table}: pass --real-objects with its classes"
+                ))
+            })?
+        }
+    };
+    let all = objects::dataset_objects(dataset, base, &classes)?;
+    let weights = compare::range_weights(&all);
+    let inserted = all.iter().filter(|o| o.inserted).count();
+    let inserted_unmatched = (all.iter().zip(&weights))
+        .filter(|(o, w)| o.inserted && **w == 0.0)
+        .count();
+    Ok(ObjectAudit {
+        base: base.display().to_string(),
+        real_classes: classes,
+        min_points: objects::MIN_OBJECT_POINTS,
+        range_bin_m: compare::RANGE_BIN_M,
+        inserted,
+        real: all.len() - inserted,
+        inserted_unmatched,
+        cues: compare::compare_cues(&all, &weights),
+        combined: compare::combined(&all, &weights),
+        objects: all,
+    })
 }
 
 /// Run every detector over `root` (a generated dataset, or any SemanticKITTI-layout folder
@@ -309,6 +379,7 @@ pub fn audit(ds: &Dataset, predictions: Option<&Path>) -> Result<AuditReport> {
         scans_scored,
         chance_ap,
         detectors,
+        objects: None,
     })
 }
 
@@ -337,7 +408,53 @@ impl std::fmt::Display for AuditReport {
                 d.rule
             )?;
         }
+        if let Some(o) = &self.objects {
+            write!(f, "{o}")?;
+        }
         Ok(())
+    }
+}
+
+impl std::fmt::Display for ObjectAudit {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(
+            f,
+            "objects against the real objects ({}) of the base scans in {}: {} inserted, {} \
+             real, of {}+ points, matched in range ({} m bins; {} inserted left out)",
+            self.real_classes.join(", "),
+            self.base,
+            self.inserted,
+            self.real,
+            self.min_points,
+            self.range_bin_m,
+            self.inserted_unmatched
+        )?;
+        writeln!(
+            f,
+            "{:<16} {:>10} {:>10} {:>7} {:>8}  cue",
+            "sensor cue", "inserted", "real", "AUROC", "inserted"
+        )?;
+        let num = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.4}"));
+        for c in &self.cues {
+            writeln!(
+                f,
+                "{:<16} {:>10} {:>10} {:>7} {:>8}  {}",
+                c.cue,
+                num(c.inserted_median),
+                num(c.real_median),
+                c.auroc.map_or("-".to_string(), |a| format!("{a:.2}")),
+                c.inserted_are,
+                c.what
+            )?;
+        }
+        writeln!(
+            f,
+            "combined: AUROC {} ({})",
+            self.combined
+                .auroc
+                .map_or("-".to_string(), |a| format!("{a:.2}")),
+            self.combined.model
+        )
     }
 }
 
