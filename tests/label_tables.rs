@@ -221,3 +221,33 @@ fn nuscenes_table_is_lidos_nuscenes_yaml() {
     check_ids(&t, anomaly, NUSCENES, "nuScenes");
     assert_eq!(t.learning_classes.len(), 17);
 }
+
+/// The "real objects" `audit --base` compares inserted objects with are each dataset's
+/// published panoptic things, as the source line gives them.
+#[test]
+fn real_object_classes_are_the_published_panoptic_things() {
+    // semantic-kitti-api evaluate_panoptic.py (PRBonn/semantic-kitti-api @ a9c749e, line 218).
+    let kitti = "things = ['car', 'truck', 'bicycle', 'motorcycle', 'other-vehicle', 'person', \
+                 'bicyclist', 'motorcyclist']";
+    // nuscenes-devkit python-sdk/nuscenes/eval/panoptic/utils.py (nutonomy/nuscenes-devkit @
+    // d9de17a), PanopticClassMapper.get_things.
+    let nuscenes = "thing_names = {'barrier', 'bicycle', 'bus', 'car', 'construction_vehicle', \
+                    'motorcycle', 'pedestrian', 'traffic_cone', 'trailer', 'truck'}";
+    let quoted = |line: &str| -> Vec<String> {
+        line.split('\'')
+            .skip(1)
+            .step_by(2)
+            .map(str::to_string)
+            .collect()
+    };
+    for (labels, published) in [
+        ("labels-semantickitti.toml", kitti),
+        ("labels-nuscenes.toml", nuscenes),
+    ] {
+        let ours = lidar_ood::audit::objects::real_object_classes(labels).unwrap();
+        assert_eq!(ours, quoted(published), "{labels}");
+        let table: LabelTable =
+            toml::from_str(lidar_ood::manifest::builtin(labels).unwrap()).unwrap();
+        lidar_ood::audit::objects::real_object_labels(&table, &ours).unwrap();
+    }
+}
