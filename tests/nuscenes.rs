@@ -137,8 +137,16 @@ fn a_real_sweep_laid_out_as_nuscenes2kitti_writes_it() {
             if k == 0 {
                 continue;
             }
-            let pts = read_scan(&out.join("sequences/0003/velodyne/000000.bin")).unwrap();
-            let obj = &pts[pts.len() - k..];
+            let (pts, labels) = lidar_ood::io::read_labeled_scan(
+                &out.join("sequences/0003/velodyne/000000.bin"),
+                &out.join("sequences/0003/labels/000000.label"),
+            )
+            .unwrap();
+            let obj: Vec<[f32; 4]> = (pts.iter().zip(&labels))
+                .filter(|(_, l)| l.semantic() == 100)
+                .map(|(p, _)| *p)
+                .collect();
+            assert_eq!(obj.len(), k);
             let mean = obj.iter().map(|p| p[3] as f64).sum::<f64>() / k as f64;
             assert!(
                 mean > 0.1 * scan_mean && mean < 5.0 * scan_mean,
@@ -154,12 +162,13 @@ fn a_real_sweep_laid_out_as_nuscenes2kitti_writes_it() {
 }
 
 /// The real sweep is stored firing by firing (a slot per laser and firing, nuScenes's own
-/// order). In the raycast modes every object point takes the slot of the point it hides (or of
-/// the no-return placeholder there), so an output sweep is its base point for point, with object
-/// points in some slots: the same length, the same period, the same rings; its intensities on
-/// the sweep's own grid (whole numbers, or k / 255 normalised).
+/// order). In every mode each object point takes the slot of the firing it hides (the return
+/// behind it, or the no-return placeholder there; through the range image, the firings whose
+/// beams fall in the object's cells), so an output sweep is its base point for point, with
+/// object points in some slots: the same length, the same period, the same rings; its
+/// intensities on the sweep's own grid (whole numbers, or k / 255 normalised).
 #[test]
-fn raycast_objects_take_the_slots_of_a_real_sweeps_firings() {
+fn objects_take_the_slots_of_a_real_sweeps_firings_in_every_mode() {
     let Some(real) = real_data() else { return };
     let dir = tempfile::tempdir().unwrap();
     let manifest = real_class_manifest_for(dir.path(), "nuscenes-ood", 1.0);
@@ -174,7 +183,8 @@ fn raycast_objects_take_the_slots_of_a_real_sweeps_firings() {
         assert_eq!(sensor.source, lidar_ood::rings::RingSource::FiringOrder);
         let values: std::collections::BTreeSet<u32> =
             stored.iter().map(|p| p[3].to_bits()).collect();
-        for mode in ["raycast", "raycast-moving"] {
+        assert!(stored_firing_by_firing(&stored, 32));
+        for mode in ["range-image", "raycast", "raycast-moving"] {
             for seed in ["1", "2", "3"] {
                 let out = dir.path().join(format!("{normalize}-{mode}-{seed}"));
                 let mut a = generate_cmd(s(&manifest), "multi", &base, &modelnet, &out);
@@ -202,13 +212,35 @@ fn raycast_objects_take_the_slots_of_a_real_sweeps_firings() {
                 let again = lidar_ood::rings::estimate(&pts).unwrap();
                 assert_eq!(again.source, sensor.source);
                 assert_eq!(again.rings.len(), sensor.rings.len());
-                for (a, b) in again.rings.iter().zip(&sensor.rings) {
-                    assert!(
-                        (a.elevation_deg - b.elevation_deg).abs() < 0.02,
-                        "{mode}: ring at {} read back at {}",
-                        b.elevation_deg,
-                        a.elevation_deg
-                    );
+                // The same rings, read back as the sensor the mode samples with has them: the
+                // still one in raycast, the moving one (the car moved 0.43 m over this sweep)
+                // in raycast-moving and range-image (whose objects take the firings' own
+                // beams). A still sensor's models are only good to about 0.1° on this sweep
+                // (its median static residual), and fragile: a lower ring whose returns all lie
+                // on flat ground at one range cannot tell its h, and a few dozen object points
+                // 4-5 m out on the moving sensor's beams let it tell one, which moves its θ by
+                // up to 0.16° (seed 1 puts three objects 4.3-5.6 m out). Read back this way,
+                // the rings move by at most 0.034° in these draws.
+                if mode == "raycast" {
+                    for (a, b) in again.rings.iter().zip(&sensor.rings) {
+                        assert!(
+                            (a.elevation_deg - b.elevation_deg).abs() < 0.02,
+                            "{mode}: ring at {} read back at {}",
+                            b.elevation_deg,
+                            a.elevation_deg
+                        );
+                    }
+                } else {
+                    let m0 = lidar_ood::rings::sweep_motion(&stored, &sensor).unwrap();
+                    let m1 = lidar_ood::rings::sweep_motion(&pts, &again).unwrap();
+                    assert!(m1.explains_the_rings());
+                    for k in 0..sensor.rings.len() {
+                        let (was, now) = (m0.rings[k][0].to_degrees(), m1.rings[k][0].to_degrees());
+                        assert!(
+                            (now - was).abs() < 0.05,
+                            "{mode}: ring {k} of the moving sensor at {was} read back at {now}"
+                        );
+                    }
                 }
             }
         }

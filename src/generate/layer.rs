@@ -6,6 +6,7 @@ use crate::io::Point;
 use crate::manifest::PlacementRules;
 use crate::rings::SensorEstimate;
 
+use super::firing::FiringSlots;
 use super::index::ScanIndex;
 use super::models::PreparedMesh;
 use super::native::NativeLayer;
@@ -34,6 +35,8 @@ pub enum Layer<'w> {
         samples: &'w mut Vec<SurfaceSample>,
         /// The scan's own rings, when they could be estimated: where object points are written.
         sensor: Option<&'w SensorEstimate>,
+        /// A scan stored firing by firing: objects take the slots of the firings they hide.
+        firing: Option<&'w FiringSlots>,
     },
     Raycast(&'w mut NativeLayer),
 }
@@ -75,7 +78,13 @@ impl Layer<'_> {
         index: &ScanIndex,
     ) -> (Vec<u32>, Vec<usize>) {
         match self {
-            Layer::RangeImage { layer, .. } => layer.occluded_scan_points(points, index),
+            Layer::RangeImage { layer, firing, .. } => {
+                let (mut removed, mut per_object) = layer.occluded_scan_points(points, index);
+                if let Some(f) = firing {
+                    f.add_hidden(layer, &mut removed, &mut per_object);
+                }
+                (removed, per_object)
+            }
             Layer::Raycast(layer) => layer.occluded_scan_points(index, points),
         }
     }
@@ -92,9 +101,14 @@ impl Layer<'_> {
     }
 
     /// The points object `k` emits, as written, with what shading and the order stage need
-    /// of each.
-    pub fn object_beams(&self, k: usize) -> ObjectBeams {
+    /// of each; `removed` is what `occluded_scan_points` found hidden.
+    pub fn object_beams(&self, k: usize, points: &[Point], removed: &[u32]) -> ObjectBeams {
         match self {
+            Layer::RangeImage {
+                layer,
+                firing: Some(f),
+                ..
+            } => f.object_beams(layer, points, removed, k),
             Layer::RangeImage { layer, sensor, .. } => {
                 let proj = layer.projection();
                 // Every final cell emits its point: the layer let no cell past the radius

@@ -18,6 +18,7 @@ use crate::math::{asin, atan2, hypot, sin_cos};
 use crate::rings::{RingSource, SensorEstimate, SweepMotion};
 
 use super::azimuth::{mark_buckets, rectangle_buckets, AZIMUTH_BUCKETS};
+use super::firing::is_no_return;
 use super::index::ScanIndex;
 use super::layer::{ObjectBeams, PlacedMesh};
 use super::order::StoredRings;
@@ -83,12 +84,6 @@ impl RingBeams {
         let b = (((hi - self.offset) / self.step).floor() as i64).min(last);
         a..=b
     }
-}
-
-/// A point nuScenes keeps for a beam without a return: at the origin.
-fn is_no_return(p: &Point) -> bool {
-    let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
-    x * x + y * y + z * z < 1e-4
 }
 
 /// The scan's native grid: its rings' beams, cell by cell.

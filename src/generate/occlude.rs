@@ -27,7 +27,12 @@ pub struct ObjectLayer {
     range: Vec<f64>,
     normal: Vec<[f64; 3]>,
     scan_min: Vec<f64>,
+    /// The scan's returns in each cell (counted with `scan_min`).
+    scan_count: Vec<u32>,
     scan_known: Vec<bool>,
+    /// Visibility counts the scan's returns in the cells an object wins, not the cells: a scan
+    /// stored firing by firing has its objects emit one point per hidden firing (`firing`).
+    count_returns: bool,
     /// Per attempt: best sample per cell, and a stamp to know which cells this attempt touched.
     stamp: Vec<u32>,
     attempt: u32,
@@ -53,7 +58,9 @@ impl ObjectLayer {
             range: vec![f64::INFINITY; n],
             normal: vec![[0.0; 3]; n],
             scan_min: vec![f64::INFINITY; n],
+            scan_count: vec![0; n],
             scan_known: vec![false; n],
+            count_returns: false,
             stamp: vec![0; n],
             attempt: 0,
             best_range: vec![f64::INFINITY; n],
@@ -73,15 +80,18 @@ impl ObjectLayer {
             && self.proj.cell_angles(0) == proj.cell_angles(0)
     }
 
-    /// Forget every object, touching only the cells that were used.
-    pub fn reset(&mut self) {
+    /// Forget every object, touching only the cells that were used; visibility will count
+    /// cells, or with `count_returns` the scan's returns in them.
+    pub fn reset(&mut self, count_returns: bool) {
         for &c in &self.dirty {
             let c = c as usize;
             self.owner[c] = 0;
             self.range[c] = f64::INFINITY;
             self.scan_min[c] = f64::INFINITY;
+            self.scan_count[c] = 0;
             self.scan_known[c] = false;
         }
+        self.count_returns = count_returns;
         self.dirty.clear();
         self.cells_of.clear();
         self.visible.clear();
@@ -130,16 +140,20 @@ impl ObjectLayer {
             }
         }
         // Scan minimum range for the touched cells not known yet.
-        let (proj, scan_min, scan_known, st) = (
+        let (proj, scan_min, scan_count, scan_known, st) = (
             &self.proj,
             &mut self.scan_min,
+            &mut self.scan_count,
             &mut self.scan_known,
             &self.stamp,
         );
         index.points_in(&marked, |i| {
             let (c, r) = proj.cell_of_point(&points[i]);
-            if st[c] == stamp && !scan_known[c] && r < scan_min[c] {
-                scan_min[c] = r;
+            if st[c] == stamp && !scan_known[c] {
+                scan_count[c] += 1;
+                if r < scan_min[c] {
+                    scan_min[c] = r;
+                }
             }
         });
         for &c in &self.touched {
@@ -161,9 +175,14 @@ impl ObjectLayer {
             let c = c as usize;
             let r = self.best_range[c];
             if r < self.scan_min[c] && r < self.range[c] {
-                wins += 1;
+                let counted = if self.count_returns {
+                    self.scan_count[c] as usize
+                } else {
+                    1
+                };
+                wins += counted;
                 if self.owner[c] != 0 {
-                    stolen[self.owner[c] as usize - 1] += 1;
+                    stolen[self.owner[c] as usize - 1] += counted;
                 }
             }
         }
@@ -232,6 +251,14 @@ impl ObjectLayer {
 
     pub fn projection(&self) -> &Projection {
         &self.proj
+    }
+
+    /// The object whose cell the direction (x, y, z) from the origin falls in, with the cell's
+    /// range and normal; None where no object won the cell.
+    pub fn hider(&self, x: f64, y: f64, z: f64) -> Option<(usize, f64, [f64; 3])> {
+        let (c, _) = self.proj.cell(x, y, z);
+        let owner = self.owner[c] as usize;
+        (owner != 0).then(|| (owner - 1, self.range[c], self.normal[c]))
     }
 }
 

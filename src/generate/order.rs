@@ -5,11 +5,11 @@
 //! the scan's are found by their position in the file alone, and a scan read by ring unfolding
 //! no longer looks like a scan. Each object point is therefore written inside its ring's run of
 //! points, at its place along the turn; the kept scan points keep their order and bytes.
-//! A scan stored firing by firing (nuScenes) has one slot per laser and firing: in the raycast
-//! modes an object point takes the slot of the one point of its cell (the return it hides, or
-//! the no-return placeholder), so the file keeps its period. The range image's points are not
-//! the scan's firings, and scans in no known order have no place to give: there object points
-//! keep the paper's layout, after the scan's.
+//! A scan stored firing by firing (nuScenes) has one slot per laser and firing: an object point
+//! takes the slot of the firing it hides (the return behind it, or the no-return placeholder;
+//! in the raycast modes its cell's one point, through the range image `firing`), so the file
+//! keeps its period. Scans in no known order have no place to give: there object points keep
+//! the paper's layout, after the scan's.
 
 use crate::io::Point;
 use crate::rings::{turn_progress, RingSource};

@@ -14,10 +14,11 @@ use crate::manifest::{ClassTable, PlacementRules, SamplingMode, SplitRules};
 use crate::math::hypot;
 use crate::rings;
 
+use super::firing::FiringSlots;
 use super::grid::AllowedSurfaces;
 use super::index::ScanIndex;
 use super::label::{object_labels, ObjectPoints};
-use super::layer::{Layer, PlacedMesh};
+use super::layer::{Layer, ObjectBeams, PlacedMesh};
 use super::models::{MeshCache, PreparedMesh};
 use super::native::NativeLayer;
 use super::occlude::ObjectLayer;
@@ -79,6 +80,8 @@ pub struct Workspace {
     index: ScanIndex,
     /// The range image mode's estimate of the scan's rings (where object points are written).
     sensor: Option<rings::SensorEstimate>,
+    /// Its firing slots, for a scan stored firing by firing.
+    firing: Option<FiringSlots>,
     /// The placed vertices of the proposal being checked.
     placed: Vec<[f64; 3]>,
     /// The range image's surface sampling buffers.
@@ -107,9 +110,13 @@ pub fn generate_scan(
     let (placements, failures) = place_objects(ctx, &scan, draws, &mut layer, scratch, rng)?;
     // occlude (§4): the scan points that lie behind an object.
     let (removed, removed_per_object) = layer.occluded_scan_points(scan.points, scan.index);
-    // re-project and shade (§4-5): one point per object-won cell, with its intensity.
+    // re-project and shade (§4-5): one point per object-won cell (or, in a scan stored firing
+    // by firing, per firing it hides), with its intensity.
     let shaded: Vec<ShadedObject> = (0..placements.len())
-        .map(|k| reproject_and_shade(ctx, &layer, k, &placements[k], &scan.index.intensity, rng))
+        .map(|k| {
+            let beams = layer.object_beams(k, scan.points, &removed);
+            shade(ctx, beams, &placements[k], &scan.index.intensity, rng)
+        })
         .collect();
     // order (§6): each object point where the sensor would have written it.
     let slots = {
@@ -161,16 +168,20 @@ impl Workspace {
                 if !(self.range_image.as_ref()).is_some_and(|l| l.fits(&ctx.projection)) {
                     self.range_image = Some(ObjectLayer::new(ctx.projection));
                 }
-                let layer = self.range_image.as_mut().expect("just made");
-                layer.reset();
                 // The scan's rings say where object points are written; a scan whose rings
-                // cannot be recovered keeps the paper's layout (objects after the scan).
+                // cannot be recovered keeps the paper's layout (objects after the scan). A
+                // scan stored firing by firing has its objects take its firings' slots.
                 self.sensor = rings::estimate_scan(points, tag, ctx.projection.h).ok();
+                self.firing = (self.sensor.as_ref())
+                    .and_then(|s| FiringSlots::of(s, points, ctx.rules.radius_m));
+                let layer = self.range_image.as_mut().expect("just made");
+                layer.reset(self.firing.is_some());
                 Layer::RangeImage {
                     layer,
                     angles,
                     samples,
                     sensor: self.sensor.as_ref(),
+                    firing: self.firing.as_ref(),
                 }
             }
             SamplingMode::Raycast | SamplingMode::RaycastMoving => {
@@ -388,16 +399,14 @@ struct ShadedObject {
     replaces: Option<Vec<u32>>,
 }
 
-/// Object `k`'s final cells as points on their beams, shaded (§4 emission, §5).
-fn reproject_and_shade(
+/// An object's points on their beams (§4 emission), shaded (§5).
+fn shade(
     ctx: &Context,
-    layer: &Layer,
-    k: usize,
+    beams: ObjectBeams,
     placement: &Placement,
     scan_intensity: &ScanIntensity,
     rng: &mut ChaCha8Rng,
 ) -> ShadedObject {
-    let beams = layer.object_beams(k);
     let class = ctx
         .classes
         .get(&placement.object.draw.class)

@@ -212,6 +212,7 @@ pub fn check_scan(
         removed[j] = false;
         j += 1;
     }
+    let firing = stored_firing_by_firing(&bp, m.file.sensor.beams);
     // Fresh instance ids, one per object, above every base instance.
     let max_inst = bl.iter().map(|l| l.instance()).max().unwrap_or(0);
     let mut object_cells: BTreeMap<usize, f64> = BTreeMap::new();
@@ -251,6 +252,12 @@ pub fn check_scan(
                 p[3]
             );
             let (cell, r) = proj.cell(x, y, z);
+            if firing {
+                // Checked slot by slot below; several firings may share a cell.
+                let nearest = object_cells.entry(cell).or_insert(r);
+                *nearest = nearest.min(r);
+                continue;
+            }
             // On the beam of its cell: re-projecting the cell at the point's range gives the point.
             let q = proj.reproject(cell, r);
             assert!(
@@ -320,6 +327,62 @@ pub fn check_scan(
             );
         }
     }
+    if firing {
+        // A sweep stored firing by firing keeps its length: each object point is in the slot
+        // of the firing it hides, on that firing's beam and nearer than its return; every other slot is the base's, byte for byte; and no return is
+        // kept in a cell an object point is in (the object won it: all its returns are behind).
+        assert_eq!(op.len(), bp.len(), "a firing-order sweep keeps its length");
+        for i in 0..bp.len() {
+            let (o, b) = (&op[i], &bp[i]);
+            if !is_object[i] {
+                assert_eq!(o.map(f32::to_bits), b.map(f32::to_bits), "slot {i} changed");
+                assert_eq!(ol[i], bl[i], "slot {i}'s label changed");
+                continue;
+            }
+            let norm = |p: &[f32; 4]| {
+                let v = [p[0] as f64, p[1] as f64, p[2] as f64];
+                let r = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+                (v, r)
+            };
+            let ((ov, or), (bv, br)) = (norm(o), norm(b));
+            if br < 1e-2 {
+                continue; // a no-return slot the object took
+            }
+            // On a line from the sensor through the return: the object point lies between
+            // the return and where that line passes the sensor's axis, within 0.6 m of it
+            // (the sensor moves up to half a metre over a sweep; its lasers sit a few cm up).
+            assert!(
+                or <= br + 1e-4,
+                "slot {i}: object at {or} m behind the return at {br}"
+            );
+            let (dx, dy, dz) = (ov[0] - bv[0], ov[1] - bv[1], ov[2] - bv[2]);
+            let run = dx * dx + dy * dy;
+            if run > 1e-4 {
+                let s = -(bv[0] * dx + bv[1] * dy) / run;
+                let miss = (bv[0] * dy - bv[1] * dx).abs() / run.sqrt();
+                let z = bv[2] + s * dz;
+                assert!(
+                    s >= 1.0 - 1e-6 && miss < 0.6 && z.abs() < 0.6,
+                    "slot {i}: the object point is not on a beam through the return \
+                     (passes the axis {miss} m off at z {z}, s {s})"
+                );
+            }
+        }
+        let hidden_cells: BTreeSet<usize> = (bp.iter().zip(&removed))
+            .filter(|(p, &r)| r && p[0].hypot(p[1]).hypot(p[2]) > 1e-2)
+            .map(|(p, _)| proj.cell_of_point(p).0)
+            .collect();
+        for (k, p) in bp.iter().enumerate() {
+            let (cell, r) = proj.cell_of_point(p);
+            if !removed[k] && r > 1e-2 {
+                assert!(
+                    !hidden_cells.contains(&cell),
+                    "return {k} kept in a cell whose other returns an object hid"
+                );
+            }
+        }
+        return objects.len();
+    }
     // Occlusion: a base point is removed exactly when an object won its cell, and then it
     // lies behind the object point.
     for (k, p) in bp.iter().enumerate() {
@@ -336,6 +399,28 @@ pub fn check_scan(
         }
     }
     objects.len()
+}
+
+/// Whether a scan is stored firing by firing, `beams` points a firing (nuScenes), by this
+/// test's own reading: the elevation of a point `beams` slots on is about its own, the next
+/// point's is not.
+pub fn stored_firing_by_firing(points: &[[f32; 4]], beams: usize) -> bool {
+    if beams == 0 || !points.len().is_multiple_of(beams) {
+        return false;
+    }
+    let el = |p: &[f32; 4]| {
+        let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
+        ((x * x + y * y).sqrt() > 2.5).then(|| z.atan2(x.hypot(y)).to_degrees())
+    };
+    let median_step = |lag: usize| {
+        let mut d: Vec<f64> = (0..points.len() - lag)
+            .filter_map(|i| Some((el(&points[i])? - el(&points[i + lag])?).abs()))
+            .collect();
+        d.sort_by(f64::total_cmp);
+        d.get(d.len() / 2).copied().unwrap_or(f64::NAN)
+    };
+    // ... and a point's next neighbour is on another laser (ring by ring, it is on its own).
+    median_step(beams) < 0.1 && median_step(1) > 0.5
 }
 
 /// The footprint an object record describes.
