@@ -14,7 +14,7 @@ use crate::io::Point;
 use crate::math::{atan2, sin_cos};
 use crate::rings::{RingSource, SensorEstimate, SweepMotion};
 
-use super::layer::ObjectBeams;
+use super::beams::ObjectBeams;
 use super::occlude::ObjectLayer;
 use super::shade::BeamHit;
 

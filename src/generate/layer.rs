@@ -6,25 +6,15 @@ use crate::io::Point;
 use crate::manifest::PlacementRules;
 use crate::rings::SensorEstimate;
 
+use super::beams::{ObjectBeams, PlacedMesh};
 use super::firing::FiringSlots;
 use super::index::ScanIndex;
-use super::models::PreparedMesh;
 use super::native::NativeLayer;
 use super::occlude::{ObjectLayer, PlacedSurface};
 use super::order::StoredRings;
-use super::place::Pose;
 use super::record::Rejection;
 use super::shade::BeamHit;
 use super::surface::{sample_surface, SurfaceSample};
-
-/// A placed object as either layer sees it: its placed vertices and triangles (the surface
-/// samples, the sectors and cells that can reach it) and the mesh with its pose (the rays).
-#[derive(Clone, Copy)]
-pub struct PlacedMesh<'a> {
-    pub placed: &'a [[f64; 3]],
-    pub mesh: &'a PreparedMesh,
-    pub pose: &'a Pose,
-}
 
 /// One scan's object layer, in either mode.
 pub enum Layer<'w> {
@@ -143,15 +133,4 @@ impl Layer<'_> {
             Layer::Raycast(layer) => layer.object_beams(k),
         }
     }
-}
-
-/// The points one object emits, in the layer's cell order.
-pub struct ObjectBeams {
-    pub xyz: Vec<[f32; 3]>,
-    /// What shading needs of each point.
-    pub hits: Vec<BeamHit>,
-    /// Each point's ring, in the numbering of `Layer::stored_rings`.
-    pub rings: Vec<u16>,
-    /// In a firing-order scan, the base point whose slot each point takes.
-    pub replaces: Option<Vec<u32>>,
 }

@@ -6,6 +6,7 @@
 //! random streams, the mesh cache) are public; the rest is the generator's inside.
 
 pub(crate) mod azimuth;
+pub(crate) mod beams;
 pub(crate) mod firing;
 pub(crate) mod grid;
 pub(crate) mod index;

@@ -18,9 +18,9 @@ use crate::math::{asin, atan2, hypot, sin_cos};
 use crate::rings::{RingSource, SensorEstimate, SweepMotion};
 
 use super::azimuth::{mark_buckets, rectangle_buckets, AZIMUTH_BUCKETS};
+use super::beams::{ObjectBeams, PlacedMesh};
 use super::firing::is_no_return;
 use super::index::ScanIndex;
-use super::layer::{ObjectBeams, PlacedMesh};
 use super::order::StoredRings;
 use super::place::Pose;
 use super::record::Rejection;

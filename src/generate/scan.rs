@@ -14,11 +14,12 @@ use crate::manifest::{ClassTable, PlacementRules, SamplingMode, SplitRules};
 use crate::math::hypot;
 use crate::rings;
 
+use super::beams::{ObjectBeams, PlacedMesh};
 use super::firing::FiringSlots;
 use super::grid::AllowedSurfaces;
 use super::index::ScanIndex;
 use super::label::{object_labels, ObjectPoints};
-use super::layer::{Layer, ObjectBeams, PlacedMesh};
+use super::layer::Layer;
 use super::models::{MeshCache, PreparedMesh};
 use super::native::NativeLayer;
 use super::occlude::ObjectLayer;
