@@ -32,7 +32,9 @@ pub struct Args {
     sampling: Option<SamplingMode>,
     #[command(flatten)]
     jobs: crate::cmd::Jobs,
-    /// Process only shard K of N (scan i belongs to shard i mod N).
+    /// Process only shard K of N (scan i belongs to shard i mod N). `slurm`: the shard of this
+    /// task of a SLURM job array (`sbatch --array=0-<N-1>`), from SLURM_ARRAY_TASK_ID and
+    /// SLURM_ARRAY_TASK_COUNT. Any number of shards may start at once into one folder.
     #[arg(long)]
     shard: Option<Shard>,
     /// Only the first N scans of the list.

@@ -8,6 +8,7 @@
 pub(crate) mod azimuth;
 pub(crate) mod beams;
 pub(crate) mod firing;
+pub mod folder;
 pub(crate) mod grid;
 pub(crate) mod index;
 pub(crate) mod label;
@@ -36,14 +37,15 @@ use sha2::{Digest, Sha256};
 
 use crate::dataset::{
     DatasetIdentity, DatasetJson, RecordedTables, RunIdentity, Statistics, DATASET_JSON,
-    INSERTIONS, SHA256SUMS, STATE_DIR,
+    INSERTIONS, SHA256SUMS,
 };
 use crate::error::{Error, Result};
-use crate::io::{read_labeled_scan_into, write_atomic_bytes, write_atomic_hashed, Label, Point};
+use crate::io::{read_labeled_scan_into, write_atomic_hashed, Label, Point};
 use crate::layout::{list_scans, require_sequences, ScanRef};
 use crate::manifest::{hex, Manifest, SamplingMode};
 use crate::modelnet::ModelIndex;
 
+use folder::{Finalization, RunFolder};
 use label::OutputScan;
 use models::MeshCache;
 use project::Projection;
@@ -57,10 +59,59 @@ pub struct Shard {
     pub count: usize,
 }
 
+impl Shard {
+    /// The shard of a SLURM job array's task (`sbatch --array=0-N`): K is SLURM_ARRAY_TASK_ID
+    /// less SLURM_ARRAY_TASK_MIN, N is SLURM_ARRAY_TASK_COUNT; `var` reads the environment. An
+    /// array that is not one contiguous range of step 1 is refused: its task ids are not 0..N.
+    pub fn from_slurm(var: impl Fn(&str) -> Option<String>) -> std::result::Result<Self, String> {
+        let num = |name: &str| -> std::result::Result<Option<i64>, String> {
+            match var(name) {
+                None => Ok(None),
+                Some(v) => v
+                    .trim()
+                    .parse()
+                    .map(Some)
+                    .map_err(|_| format!("--shard slurm: {name}={v:?} is not a number")),
+            }
+        };
+        let id = num("SLURM_ARRAY_TASK_ID")?.ok_or(
+            "--shard slurm: SLURM_ARRAY_TASK_ID is not set (run it as a task of `sbatch --array`)",
+        )?;
+        let count = num("SLURM_ARRAY_TASK_COUNT")?
+            .ok_or("--shard slurm: SLURM_ARRAY_TASK_COUNT is not set")?;
+        let min = num("SLURM_ARRAY_TASK_MIN")?.unwrap_or(0);
+        let step = num("SLURM_ARRAY_TASK_STEP")?.unwrap_or(1);
+        let max = num("SLURM_ARRAY_TASK_MAX")?;
+        if step != 1 || max.is_some_and(|m| m - min + 1 != count) {
+            return Err(format!(
+                "--shard slurm: the job array is not one range of step 1 (min {min}, max {}, \
+                 step {step}, {count} tasks); submit it as --array=0-{}",
+                max.map_or("?".into(), |m| m.to_string()),
+                count - 1
+            ));
+        }
+        let index = id - min;
+        if count <= 0 || index < 0 || index >= count {
+            return Err(format!(
+                "--shard slurm: task {id} is not one of the {count} tasks from {min}"
+            ));
+        }
+        Ok(Shard {
+            index: index as usize,
+            count: count as usize,
+        })
+    }
+}
+
 impl std::str::FromStr for Shard {
     type Err = String;
     fn from_str(s: &str) -> std::result::Result<Self, String> {
-        let (k, n) = s.split_once('/').ok_or("expected K/N, e.g. 0/4")?;
+        if s == "slurm" {
+            return Shard::from_slurm(|name| std::env::var(name).ok());
+        }
+        let (k, n) = s
+            .split_once('/')
+            .ok_or("expected K/N (e.g. 0/4) or slurm")?;
         let (index, count) = (
             k.parse().map_err(|_| "K is not a number")?,
             n.parse().map_err(|_| "N is not a number")?,
@@ -125,6 +176,9 @@ pub struct Summary {
     pub median_points_per_object: Option<usize>,
     /// false when other shards still have scans to do.
     pub finalized: bool,
+    /// Another process (host.pid) was writing the dataset files when this one would have.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub finalized_by: Option<String>,
     pub missing_scans: usize,
     pub seconds: f64,
 }
@@ -155,6 +209,12 @@ impl std::fmt::Display for Summary {
             None => write!(f, ", median - points/object")?,
         }
         write!(f, ", {:.2} s", self.seconds)?;
+        if let Some(holder) = &self.finalized_by {
+            write!(
+                f,
+                "; the dataset files are being written by process {holder}"
+            )?;
+        }
         if !self.finalized {
             write!(
                 f,
@@ -211,80 +271,6 @@ pub fn run_identity(opts: &Options) -> RunIdentity {
     }
 }
 
-/// What generate writes into an output folder; `--force` removes exactly these.
-const OUTPUTS: [&str; 5] = [STATE_DIR, "sequences", DATASET_JSON, INSERTIONS, SHA256SUMS];
-
-/// Make `out` this run's folder, or check that it already is. A folder another run made is
-/// refused, naming what differs, without touching it (`force` starts it over); a non-empty
-/// folder that no run made is always refused.
-fn claim_folder(out: &Path, identity: &RunIdentity, force: bool) -> Result<()> {
-    let recorded = RunIdentity::read(out)?;
-    match recorded {
-        Some(r) if r == *identity => return Ok(()),
-        Some(r) if !force => {
-            return Err(Error::invalid(
-                out,
-                format!(
-                    "this folder holds another run ({}); nothing was touched. Use another \
-                     --out, the same options, or --force to start the folder over",
-                    r.differences(identity).join("; ")
-                ),
-            ))
-        }
-        Some(_) => {
-            for name in OUTPUTS {
-                let p = out.join(name);
-                let gone = if p.is_dir() {
-                    std::fs::remove_dir_all(&p)
-                } else {
-                    std::fs::remove_file(&p)
-                };
-                match gone {
-                    Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-                        return Err(Error::io(&p, e))
-                    }
-                    _ => {}
-                }
-            }
-        }
-        None => {
-            if let Ok(mut entries) = std::fs::read_dir(out) {
-                if let Some(e) = entries.next() {
-                    let name = e.map_err(|e| Error::io(out, e))?.file_name();
-                    return Err(Error::invalid(
-                        out,
-                        format!(
-                            "not empty and not made by lidar-ood generate (it holds {:?}, and \
-                             no {STATE_DIR}/run.json); nothing was touched. Choose an empty \
-                             or new --out",
-                            name
-                        ),
-                    ));
-                }
-            }
-        }
-    }
-    write_atomic_bytes(&RunIdentity::path(out), identity.to_json().as_bytes())
-}
-
-fn record_path(out: &Path, s: &ScanRef) -> PathBuf {
-    out.join(STATE_DIR)
-        .join("records")
-        .join(&s.sequence)
-        .join(format!("{}.json", s.id))
-}
-
-fn output_paths(out: &Path, s: &ScanRef) -> (PathBuf, PathBuf) {
-    let (bin, label) = relative_output_paths(&s.sequence, &s.id);
-    (out.join(bin), out.join(label))
-}
-
-fn read_record(path: &Path) -> Result<ScanRecord> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    serde_json::from_str(&text)
-        .map_err(|e| Error::invalid(path, format!("corrupt scan record: {e}")))
-}
-
 /// What every scan of a run shares: the stages' context and the key of the random streams.
 struct RunContext<'a> {
     ctx: Context<'a>,
@@ -339,7 +325,11 @@ pub fn run(opts: &Options) -> Result<Summary> {
         .map(|(_, s)| s)
         .collect();
     // Every input is read and checked before the folder is claimed.
-    let claim = || claim_folder(&opts.out, &identity, opts.force);
+    let folder = std::cell::OnceCell::new();
+    let claim = || {
+        let _ = folder.set(RunFolder::claim(&opts.out, &identity, opts.force)?);
+        Ok(())
+    };
     let outcomes: Vec<(ScanRecord, bool)> = with_run_context(
         m,
         &opts.split,
@@ -348,22 +338,18 @@ pub fn run(opts: &Options) -> Result<Summary> {
         &opts.modelnet,
         claim,
         |run| {
+            let folder = folder.get().expect("claimed before the work");
             mine.par_iter()
                 .map(|s| {
-                    let rec_path = record_path(&opts.out, s);
-                    let (bin, label) = output_paths(&opts.out, s);
-                    let result = if rec_path.exists() && bin.exists() && label.exists() {
-                        (read_record(&rec_path)?, true)
-                    } else {
-                        let record = process_scan(run, s, Some((&bin, &label)))?;
-                        // The record is written last: its presence means the scan is finished.
-                        write_atomic_bytes(
-                            &rec_path,
-                            serde_json::to_string(&record)
-                                .expect("record serialises")
-                                .as_bytes(),
-                        )?;
-                        (record, false)
+                    let result = match folder.finished(s)? {
+                        Some(record) => (record, true),
+                        None => {
+                            let (bin, label) = folder.outputs(s);
+                            let record = process_scan(run, s, Some((&bin, &label)))?;
+                            // The record is written last: its presence means the scan is done.
+                            folder.record_finished(s, &record)?;
+                            (record, false)
+                        }
                     };
                     if let Some(f) = &opts.on_scan {
                         f();
@@ -376,6 +362,7 @@ pub fn run(opts: &Options) -> Result<Summary> {
 
     // Finalize only when every scan of the run has its record (the last shard, or a re-run).
     // This run's records are in memory; only other shards' scans are read back from disk.
+    let folder = folder.get().expect("claimed");
     let mut ours: std::collections::HashMap<(&str, &str), &ScanRecord> = outcomes
         .iter()
         .map(|(r, _)| ((r.sequence.as_str(), r.id.as_str()), r))
@@ -387,17 +374,21 @@ pub fn run(opts: &Options) -> Result<Summary> {
             records.push(r.clone());
             continue;
         }
-        let p = record_path(&opts.out, s);
-        if p.exists() {
-            records.push(read_record(&p)?);
-        } else {
-            missing += 1;
+        match folder.record(s)? {
+            Some(r) => records.push(r),
+            None => missing += 1,
         }
     }
-    if missing == 0 {
-        finalize(opts, &identity, &records)?;
-        remove_stale_temporaries(&opts.out, &scans)?;
-    }
+    let finalized_by = if missing == 0 {
+        let files = dataset_files(opts, &identity, &records);
+        let files: Vec<(&str, &[u8])> = files.iter().map(|(n, t)| (*n, t.as_bytes())).collect();
+        match folder.finalize(&files, &scans)? {
+            Finalization::Done { .. } => None,
+            Finalization::ByOther(holder) => Some(holder),
+        }
+    } else {
+        None
+    };
 
     let mut per_object: Vec<usize> = outcomes
         .iter()
@@ -420,6 +411,7 @@ pub fn run(opts: &Options) -> Result<Summary> {
         median_points_per_object: (!per_object.is_empty())
             .then(|| per_object[per_object.len() / 2]),
         finalized: missing == 0,
+        finalized_by,
         missing_scans: missing,
         seconds: t0.elapsed().as_secs_f64(),
     })
@@ -501,8 +493,12 @@ fn sha256_of(fill: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>) 
     h.finalize().into()
 }
 
-/// Write `insertions.jsonl`, `dataset.json` and `SHA256SUMS` from the records of all scans.
-fn finalize(opts: &Options, identity: &RunIdentity, records: &[ScanRecord]) -> Result<()> {
+/// `insertions.jsonl`, `dataset.json` and `SHA256SUMS` from the records of all scans.
+fn dataset_files(
+    opts: &Options,
+    identity: &RunIdentity,
+    records: &[ScanRecord],
+) -> [(&'static str, String); 3] {
     let m = &opts.manifest;
     let mut jsonl = String::new();
     for r in records {
@@ -521,8 +517,6 @@ fn finalize(opts: &Options, identity: &RunIdentity, records: &[ScanRecord]) -> R
         statistics: statistics(m, records),
     };
     let ds_text = ds.to_json();
-    write_atomic_bytes(&opts.out.join(INSERTIONS), jsonl.as_bytes())?;
-    write_atomic_bytes(&DatasetJson::path(&opts.out), ds_text.as_bytes())?;
     let mut sums: Vec<(String, String)> = vec![
         (
             DATASET_JSON.into(),
@@ -537,7 +531,12 @@ fn finalize(opts: &Options, identity: &RunIdentity, records: &[ScanRecord]) -> R
     }
     sums.sort();
     let text: String = sums.iter().map(|(p, h)| format!("{h}  {p}\n")).collect();
-    write_atomic_bytes(&opts.out.join(SHA256SUMS), text.as_bytes())
+    // In this order: SHA256SUMS, written last, lists the other two.
+    [
+        (INSERTIONS, jsonl),
+        (DATASET_JSON, ds_text),
+        (SHA256SUMS, text),
+    ]
 }
 
 /// The paper's Table 5 and the failures, over all scans of the run.
@@ -580,38 +579,64 @@ fn statistics(m: &Manifest, records: &[ScanRecord]) -> Statistics {
     }
 }
 
-/// A process killed mid-write leaves its temporary file (`io::atomic` names them
-/// `.lidar-ood-*.tmp`); once every scan is done, none of them is needed.
-fn remove_stale_temporaries(out: &Path, scans: &[ScanRef]) -> Result<()> {
-    let mut dirs: Vec<PathBuf> = vec![out.to_path_buf(), out.join(STATE_DIR)];
-    let mut seqs: Vec<&str> = scans.iter().map(|s| s.sequence.as_str()).collect();
-    seqs.dedup();
-    for seq in seqs {
-        let d = out.join("sequences").join(seq);
-        dirs.extend([d.join("velodyne"), d.join("labels")]);
-        dirs.push(out.join(STATE_DIR).join("records").join(seq));
-    }
-    for d in dirs {
-        let Ok(entries) = std::fs::read_dir(&d) else {
-            continue;
-        };
-        for e in entries {
-            let e = e.map_err(|e| Error::io(&d, e))?;
-            let name = e.file_name();
-            let name = name.to_string_lossy();
-            if name.starts_with(crate::io::TEMP_PREFIX) && name.ends_with(crate::io::TEMP_SUFFIX) {
-                let p = e.path();
-                std::fs::remove_file(&p).map_err(|e| Error::io(&p, e))?;
-            }
-        }
-    }
-    Ok(())
-}
-
 /// Paths of a scan's output files relative to the dataset root, as SHA256SUMS lists them.
 pub fn relative_output_paths(sequence: &str, id: &str) -> (String, String) {
     (
         format!("sequences/{sequence}/velodyne/{id}.bin"),
         format!("sequences/{sequence}/labels/{id}.label"),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Shard;
+
+    fn slurm(vars: &[(&str, &str)]) -> Result<(usize, usize), String> {
+        Shard::from_slurm(|name| {
+            (vars.iter())
+                .find(|(k, _)| *k == name)
+                .map(|(_, v)| v.to_string())
+        })
+        .map(|s| (s.index, s.count))
+    }
+
+    #[test]
+    fn a_slurm_array_task_is_its_shard() {
+        let task = |id| {
+            slurm(&[
+                ("SLURM_ARRAY_TASK_ID", id),
+                ("SLURM_ARRAY_TASK_COUNT", "4"),
+                ("SLURM_ARRAY_TASK_MIN", "0"),
+                ("SLURM_ARRAY_TASK_MAX", "3"),
+            ])
+        };
+        assert_eq!(task("0"), Ok((0, 4)));
+        assert_eq!(task("3"), Ok((3, 4)));
+        // --array=1-4: task ids from 1.
+        let from_one = slurm(&[
+            ("SLURM_ARRAY_TASK_ID", "1"),
+            ("SLURM_ARRAY_TASK_COUNT", "4"),
+            ("SLURM_ARRAY_TASK_MIN", "1"),
+            ("SLURM_ARRAY_TASK_MAX", "4"),
+        ]);
+        assert_eq!(from_one, Ok((0, 4)));
+        let outside = task("7").unwrap_err();
+        assert!(outside.contains("task 7"), "{outside}");
+        let unset = slurm(&[]).unwrap_err();
+        assert!(unset.contains("SLURM_ARRAY_TASK_ID is not set"), "{unset}");
+        // --array=0-6:2 (4 tasks, step 2): not 0..N.
+        let stepped = slurm(&[
+            ("SLURM_ARRAY_TASK_ID", "2"),
+            ("SLURM_ARRAY_TASK_COUNT", "4"),
+            ("SLURM_ARRAY_TASK_MIN", "0"),
+            ("SLURM_ARRAY_TASK_MAX", "6"),
+            ("SLURM_ARRAY_TASK_STEP", "2"),
+        ])
+        .unwrap_err();
+        assert!(stepped.contains("--array=0-3"), "{stepped}");
+        assert_eq!(
+            "2/5".parse::<Shard>().map(|s| (s.index, s.count)),
+            Ok((2, 5))
+        );
+    }
 }

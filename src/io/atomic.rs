@@ -9,9 +9,48 @@ use sha2::{Digest, Sha256};
 
 use crate::error::{Error, Result};
 
-/// Temporary files are named `.lidar-ood-*.tmp`, so a run can find those a killed process left.
+/// Temporary files are named `.lidar-ood-<host>.<pid>.<random>.tmp`, so a run can find those a
+/// killed process left, and tell them from those a live one is writing (`temporary_writer`).
 pub const TEMP_PREFIX: &str = ".lidar-ood-";
 pub const TEMP_SUFFIX: &str = ".tmp";
+
+/// This machine's name as temporaries carry it: letters, digits, `-` and `_` only.
+pub fn host_name() -> String {
+    let mut buf = [0u8; 256];
+    // SAFETY: the buffer is valid for its length; gethostname NUL-terminates within it or
+    // truncates, and the name is read up to the first NUL.
+    let ok = unsafe { libc::gethostname(buf.as_mut_ptr().cast(), buf.len()) } == 0;
+    let end = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
+    let name: String = String::from_utf8_lossy(if ok { &buf[..end] } else { b"unknown" })
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    if name.is_empty() {
+        "unknown".into()
+    } else {
+        name
+    }
+}
+
+/// `<host>.<pid>`: who writes a temporary, a claim or a lock.
+pub fn writer_tag() -> String {
+    format!("{}.{}", host_name(), std::process::id())
+}
+
+/// The (host, pid) a temporary's name says wrote it; None for a name of another form (an
+/// earlier version's).
+pub fn temporary_writer(name: &str) -> Option<(String, u32)> {
+    let inner = name.strip_prefix(TEMP_PREFIX)?.strip_suffix(TEMP_SUFFIX)?;
+    let mut parts = inner.rsplitn(3, '.');
+    let (_random, pid, host) = (parts.next()?, parts.next()?, parts.next()?);
+    Some((host.to_string(), pid.parse().ok()?))
+}
 
 /// Write a file atomically. `fill` streams the content; if it fails, nothing appears at `path`.
 pub fn write_atomic<F>(path: &Path, fill: F) -> Result<()>
@@ -59,7 +98,8 @@ where
     };
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let mut builder = tempfile::Builder::new();
-    builder.prefix(TEMP_PREFIX).suffix(TEMP_SUFFIX);
+    let prefix = format!("{TEMP_PREFIX}{}.", writer_tag());
+    builder.prefix(&prefix).suffix(TEMP_SUFFIX);
     // tempfile creates 0600 files; a dataset is meant to be shared (the umask still applies).
     #[cfg(unix)]
     builder.permissions(std::os::unix::fs::PermissionsExt::from_mode(0o644));
@@ -90,6 +130,27 @@ pub fn write_atomic_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_temporary_names_its_writer() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("a.bin");
+        let _ = write_atomic(&target, |w| {
+            let names: Vec<String> = std::fs::read_dir(dir.path())
+                .unwrap()
+                .map(|e| e.unwrap().file_name().into_string().unwrap())
+                .collect();
+            assert_eq!(names.len(), 1);
+            let (host, pid) = temporary_writer(&names[0]).unwrap();
+            assert_eq!((host, pid), (host_name(), std::process::id()));
+            w.write_all(b"x")
+        });
+        assert_eq!(temporary_writer(".lidar-ood-abc123.tmp"), None);
+        assert_eq!(
+            temporary_writer(".lidar-ood-node-7.4242.Xy12ab.tmp"),
+            Some(("node-7".into(), 4242))
+        );
+    }
 
     #[test]
     fn failed_fill_leaves_nothing_behind() {

@@ -3,7 +3,10 @@
 mod atomic;
 mod scan;
 
-pub use atomic::{write_atomic, write_atomic_bytes, write_atomic_hashed, TEMP_PREFIX, TEMP_SUFFIX};
+pub use atomic::{
+    host_name, temporary_writer, write_atomic, write_atomic_bytes, write_atomic_hashed, writer_tag,
+    TEMP_PREFIX, TEMP_SUFFIX,
+};
 pub use scan::{
     label_bytes, read_f32_file_into, read_labeled_scan, read_labeled_scan_into, read_labels,
     read_labels_for, read_nuscenes_sweep, read_scan, scan_bytes, write_labels, write_scan, Label,
