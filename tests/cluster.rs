@@ -31,6 +31,17 @@ fn generate_args(base: &Path, modelnet: &Path, out: &Path, extra: &[&str]) -> Ve
     a
 }
 
+/// Run to success, as `run_ok`.
+fn run_args(a: &[String]) -> String {
+    run_ok(&a.iter().map(String::as_str).collect::<Vec<_>>())
+}
+
+/// A one-process run of the whole split into `out`.
+fn reference(base: &Path, modelnet: &Path, out: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
+    run_args(&generate_args(base, modelnet, out, &[]));
+    snapshot(out)
+}
+
 /// Every file of the folder but `run.json` (which records the shard count), and the names of
 /// any temporaries.
 fn outputs(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
@@ -64,17 +75,17 @@ fn wait_ok(children: Vec<Child>, what: &str) {
 fn shards_started_together_into_a_new_folder_all_succeed_and_leave_one_runs_bytes() {
     let dir = tempfile::tempdir().unwrap();
     let (base, modelnet) = synthetic_inputs(dir.path(), 16);
-    let reference = dir.path().join("reference");
-    run_ok(
-        &generate_args(&base, &modelnet, &reference, &[])
-            .iter()
-            .map(String::as_str)
-            .collect::<Vec<_>>(),
-    );
-    let want = outputs(&reference);
+    let reference_dir = dir.path().join("reference");
+    reference(&base, &modelnet, &reference_dir);
+    let want = outputs(&reference_dir);
     assert!(temporaries(&want).is_empty());
-    // N = 2..8 shards, three trials each: 21 folders, every process started at once.
-    for trial in 0..21 {
+    // N = 2..8 shards, three trials each: 21 folders, every process started at once
+    // (LIDAR_OOD_STRESS_TRIALS asks for more, as BENCHMARKS.md's longer run does).
+    let trials: usize = std::env::var("LIDAR_OOD_STRESS_TRIALS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(21);
+    for trial in 0..trials {
         let n = 2 + trial % 7;
         let out = dir.path().join(format!("trial-{trial}"));
         let children: Vec<Child> = (0..n)
@@ -142,14 +153,9 @@ fn the_same_run_started_twice_at_once_ends_once_and_whole() {
 fn a_shard_killed_while_the_others_run_is_redone_to_the_same_bytes() {
     let dir = tempfile::tempdir().unwrap();
     let (base, modelnet) = synthetic_inputs(dir.path(), 40);
-    let reference = dir.path().join("reference");
-    run_ok(
-        &generate_args(&base, &modelnet, &reference, &[])
-            .iter()
-            .map(String::as_str)
-            .collect::<Vec<_>>(),
-    );
-    let want = outputs(&reference);
+    let reference_dir = dir.path().join("reference");
+    reference(&base, &modelnet, &reference_dir);
+    let want = outputs(&reference_dir);
     for (trial, after_ms) in [30u64, 120, 250, 400].into_iter().enumerate() {
         let out = dir.path().join(format!("killed-{trial}"));
         let shard =
@@ -175,21 +181,47 @@ fn a_shard_killed_while_the_others_run_is_redone_to_the_same_bytes() {
     }
 }
 
+/// A tmpfs mounted for a test, unmounted when dropped.
+struct Tmpfs(PathBuf);
+
+impl Tmpfs {
+    /// None when this process may not mount one (not root, or no mount in this container).
+    fn mount(at: &Path, bytes: usize) -> Option<Tmpfs> {
+        std::fs::create_dir_all(at).unwrap();
+        let ok = std::process::Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={bytes}"), "tmpfs"])
+            .arg(at)
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success());
+        ok.then(|| Tmpfs(at.to_path_buf()))
+    }
+
+    fn resize(&self, bytes: usize) {
+        let remount = std::process::Command::new("mount")
+            .args(["-o", &format!("remount,size={bytes}")])
+            .arg(&self.0)
+            .status()
+            .unwrap();
+        assert!(remount.success());
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount").arg(&self.0).status();
+    }
+}
+
 #[test]
 fn a_write_that_fails_names_its_file_leaves_no_temporary_and_resumes_to_the_same_bytes() {
     let dir = tempfile::tempdir().unwrap();
     let (base, modelnet) = synthetic_inputs(dir.path(), 6);
-    let reference = dir.path().join("reference");
     let args = |out: &Path| generate_args(&base, &modelnet, out, &[]);
-    run_ok(
-        &args(&reference)
-            .iter()
-            .map(String::as_str)
-            .collect::<Vec<_>>(),
-    );
+    let want = reference(&base, &modelnet, &dir.path().join("reference"));
     // A file-size limit makes every write past 64 KiB fail as a full disk does (EFBIG, with
     // SIGXFSZ ignored), in the process alone: the records and run.json fit, scans do not.
-    let out = dir.path().join("full");
+    let out = dir.path().join("limited");
     let quoted: Vec<String> = std::iter::once(env!("CARGO_BIN_EXE_lidar-ood").to_string())
         .chain(args(&out))
         .map(|a| format!("'{a}'"))
@@ -210,24 +242,37 @@ fn a_write_that_fails_names_its_file_leaves_no_temporary_and_resumes_to_the_same
     );
     let left = snapshot(&out);
     assert!(temporaries(&left).is_empty(), "{:?}", temporaries(&left));
-    run_ok(&args(&out).iter().map(String::as_str).collect::<Vec<_>>());
+    run_args(&args(&out));
+    assert!(snapshot(&out) == want, "the resumed run differs");
+
+    // A real full disk where the test may mount one: a tmpfs of half the dataset's size, then
+    // made large enough and the run resumed.
+    let total: usize = want.values().map(Vec::len).sum();
+    let Some(fs) = Tmpfs::mount(&dir.path().join("tmpfs"), total / 2) else {
+        eprintln!("no tmpfs could be mounted here: the file-size limit stood in for a full disk");
+        return;
+    };
+    let out = fs.0.join("out");
+    let o = bin().args(args(&out)).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "the run did not fail: {err}");
     assert!(
-        snapshot(&out) == snapshot(&reference),
-        "the resumed run differs"
+        err.contains("No space left on device") && err.contains(&*out.to_string_lossy()),
+        "the error names no file: {err}"
     );
+    let left = snapshot(&out);
+    assert!(temporaries(&left).is_empty(), "{:?}", temporaries(&left));
+    fs.resize(4 * total + (1 << 20));
+    run_args(&args(&out));
+    assert!(snapshot(&out) == want, "the resumed run differs");
 }
 
 #[test]
 fn shard_slurm_reads_the_array_task() {
     let dir = tempfile::tempdir().unwrap();
     let (base, modelnet) = synthetic_inputs(dir.path(), 6);
-    let reference = dir.path().join("reference");
-    run_ok(
-        &generate_args(&base, &modelnet, &reference, &[])
-            .iter()
-            .map(String::as_str)
-            .collect::<Vec<_>>(),
-    );
+    let reference_dir = dir.path().join("reference");
+    reference(&base, &modelnet, &reference_dir);
     let out = dir.path().join("array");
     let children: Vec<Child> = (0..3)
         .map(|k| {
@@ -244,7 +289,7 @@ fn shard_slurm_reads_the_array_task() {
         })
         .collect();
     wait_ok(children, "slurm array");
-    assert!(outputs(&out) == outputs(&reference));
+    assert!(outputs(&out) == outputs(&reference_dir));
     let e = bin()
         .args(generate_args(
             &base,
