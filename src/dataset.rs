@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::effects::SensorEffects;
 use crate::error::{Error, Result};
 use crate::manifest::{LabelTable, Manifest, ManifestFile, SamplingMode};
 
@@ -42,6 +43,9 @@ pub struct DatasetIdentity {
     pub split: String,
     pub seed: u64,
     pub sampling: SamplingMode,
+    /// `--sensor-effects` (absent: none, the paper's; so older datasets read the same).
+    #[serde(default, skip_serializing_if = "SensorEffects::is_none")]
+    pub sensor_effects: SensorEffects,
     /// The sequences the run covers (the manifest's list, or `--sequences`).
     pub sequences: Vec<String>,
     /// `--limit`: only the first N scans of the list.
@@ -79,12 +83,17 @@ impl RunIdentity {
             let mut v = serde_json::to_value(&r.identity).expect("serialises");
             let m = v.as_object_mut().expect("struct");
             m.insert("shards".into(), r.shards.into());
+            // A field left out at its default is that default.
+            m.entry("sensor_effects").or_insert("none".into());
             m.clone()
         };
         let (a, b) = (fields(self), fields(this_run));
         a.iter()
             .filter(|(k, v)| b.get(*k) != Some(v))
-            .map(|(k, v)| format!("{k}: {v} in the folder, {} in this run", b[k]))
+            .map(|(k, v)| {
+                let theirs = b.get(k).map_or("nothing".to_string(), |t| t.to_string());
+                format!("{k}: {v} in the folder, {theirs} in this run")
+            })
             .collect()
     }
 }
@@ -342,6 +351,7 @@ mod tests {
             split: "single".into(),
             seed: 1,
             sampling: SamplingMode::RangeImage,
+            sensor_effects: SensorEffects::None,
             sequences: vec!["08".into()],
             limit: None,
         }

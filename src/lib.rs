@@ -6,6 +6,7 @@
 pub mod audit;
 pub mod baselines;
 pub mod dataset;
+pub mod effects;
 pub mod error;
 pub mod fidelity;
 pub mod generate;

@@ -138,7 +138,10 @@ pub fn verify(o: &VerifyOptions) -> Result<Report> {
             m,
             &ds.identity.split,
             ds.identity.seed,
-            ds.identity.sampling,
+            crate::generate::ObjectSampling {
+                mode: ds.identity.sampling,
+                effects: ds.identity.sensor_effects,
+            },
             modelnet,
             &sample,
         )?;

@@ -30,6 +30,10 @@ pub struct Args {
     /// beams from where the sensor was at each firing of a sweep taken while moving.
     #[arg(long)]
     sampling: Option<SamplingMode>,
+    /// Sensor effects on the inserted objects: `none` (the paper's, default) or `scan`
+    /// (estimated per scan from the scan itself: range noise per ring; PROTOCOL.md §5b).
+    #[arg(long, default_value = "none")]
+    sensor_effects: lidar_ood::effects::SensorEffects,
     #[command(flatten)]
     jobs: crate::cmd::Jobs,
     /// Process only shard K of N (scan i belongs to shard i mod N). `slurm`: the shard of this
@@ -61,6 +65,7 @@ pub fn run(args: Args) -> lidar_ood::Result<()> {
     let manifest = Manifest::load(&args.manifest)?;
     let mut opts = Options::new(manifest, &args.split, &args.base, &args.modelnet, &args.out);
     opts.seed = args.seed;
+    opts.sensor_effects = args.sensor_effects;
     if let Some(s) = args.sampling {
         opts.sampling = s;
     }

@@ -363,6 +363,7 @@ mod tests {
                 split: "multi".into(),
                 seed,
                 sampling: SamplingMode::RangeImage,
+                sensor_effects: crate::effects::SensorEffects::None,
                 sequences: vec!["08".into()],
                 limit: None,
             },

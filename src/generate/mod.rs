@@ -39,6 +39,7 @@ use crate::dataset::{
     DatasetIdentity, DatasetJson, RecordedTables, RunIdentity, Statistics, DATASET_JSON,
     INSERTIONS, SHA256SUMS,
 };
+use crate::effects::SensorEffects;
 use crate::error::{Error, Result};
 use crate::io::{read_labeled_scan_into, write_atomic_hashed, Label, Point};
 use crate::layout::{list_scans, require_sequences, ScanRef};
@@ -132,6 +133,8 @@ pub struct Options {
     pub seed: Option<u64>,
     /// How objects are sampled (default: the manifest's `[sampling] mode`).
     pub sampling: SamplingMode,
+    /// Sensor effects on the objects (default: none, the paper's).
+    pub sensor_effects: SensorEffects,
     pub shard: Option<Shard>,
     pub limit: Option<usize>,
     /// Replace the manifest's sequence list (e.g. a synthetic base set).
@@ -149,6 +152,7 @@ impl Options {
     pub fn new(manifest: Manifest, split: &str, base: &Path, modelnet: &Path, out: &Path) -> Self {
         Options {
             sampling: manifest.file.sampling.mode,
+            sensor_effects: SensorEffects::None,
             manifest,
             split: split.to_string(),
             base: base.to_path_buf(),
@@ -264,6 +268,7 @@ pub fn run_identity(opts: &Options) -> RunIdentity {
             split: opts.split.clone(),
             seed: opts.seed.unwrap_or(m.file.seed),
             sampling: opts.sampling,
+            sensor_effects: opts.sensor_effects,
             sequences: sequences(opts),
             limit: opts.limit,
         },
@@ -279,12 +284,19 @@ struct RunContext<'a> {
     split: &'a str,
 }
 
+/// How a run makes its objects' points: the sampling mode and the sensor effects.
+#[derive(Debug, Clone, Copy)]
+pub struct ObjectSampling {
+    pub mode: SamplingMode,
+    pub effects: SensorEffects,
+}
+
 /// Load what a run of (`manifest`, `split`) needs from `modelnet`, then call `f` with it.
 fn with_run_context<T>(
     m: &Manifest,
     split: &str,
     seed: u64,
-    sampling: SamplingMode,
+    sampling: ObjectSampling,
     modelnet: &Path,
     before_work: impl FnOnce() -> Result<()>,
     f: impl FnOnce(&RunContext) -> Result<T>,
@@ -303,7 +315,8 @@ fn with_run_context<T>(
             classes: &m.classes,
             models: &models,
             projection: Projection::new(&m.file.sensor),
-            sampling,
+            sampling: sampling.mode,
+            sensor_effects: sampling.effects,
             anomaly_label: m.file.anomaly_label,
         },
         seed,
@@ -334,7 +347,10 @@ pub fn run(opts: &Options) -> Result<Summary> {
         m,
         &opts.split,
         identity.identity.seed,
-        opts.sampling,
+        ObjectSampling {
+            mode: opts.sampling,
+            effects: opts.sensor_effects,
+        },
         &opts.modelnet,
         claim,
         |run| {
@@ -417,14 +433,15 @@ pub fn run(opts: &Options) -> Result<Summary> {
     })
 }
 
-/// Generate `scans` of the run described by (`manifest`, `split`, `seed`, `sampling`) again,
+/// Generate `scans` of the run described by (`manifest`, `split`, `seed`, `sampling`,
+/// `sensor_effects`) again,
 /// in memory, and return each one's record with the sha256 of the bytes it would write
 /// (`verify`).
 pub fn regenerate(
     manifest: &Manifest,
     split: &str,
     seed: u64,
-    sampling: SamplingMode,
+    sampling: ObjectSampling,
     modelnet: &Path,
     scans: &[ScanRef],
 ) -> Result<Vec<ScanRecord>> {

@@ -8,7 +8,8 @@ use std::sync::Arc;
 
 use rand_chacha::ChaCha8Rng;
 
-use crate::error::Result;
+use crate::effects::{RangeNoise, SensorEffects};
+use crate::error::{Error, Result};
 use crate::io::{Label, Point};
 use crate::manifest::{ClassTable, PlacementRules, SamplingMode, SplitRules};
 use crate::math::hypot;
@@ -40,6 +41,7 @@ pub struct Context<'a> {
     pub models: &'a MeshCache,
     pub projection: Projection,
     pub sampling: SamplingMode,
+    pub sensor_effects: SensorEffects,
     pub anomaly_label: u16,
 }
 
@@ -83,6 +85,8 @@ pub struct Workspace {
     sensor: Option<rings::SensorEstimate>,
     /// Its firing slots, for a scan stored firing by firing.
     firing: Option<FiringSlots>,
+    /// The scan's range noise per ring, with `--sensor-effects scan`.
+    range_noise: Option<RangeNoise>,
     /// The placed vertices of the proposal being checked.
     placed: Vec<[f64; 3]>,
     /// The range image's surface sampling buffers.
@@ -116,7 +120,12 @@ pub fn generate_scan(
     let shaded: Vec<ShadedObject> = (0..placements.len())
         .map(|k| {
             let beams = layer.object_beams(k, scan.points, &removed);
-            shade(ctx, beams, &placements[k], &scan.index.intensity, rng)
+            let shaded = shade(ctx, &beams, &placements[k], &scan.index.intensity, rng);
+            // sensor effects (§5b, opt-in): the scan's own range noise along each beam.
+            match scan.range_noise {
+                Some(noise) => add_range_noise(shaded, &beams, noise, ctx.rules.radius_m, rng),
+                None => shaded,
+            }
         })
         .collect();
     // order (§6): each object point where the sensor would have written it.
@@ -149,6 +158,8 @@ pub fn generate_scan(
 struct IndexedScan<'s> {
     points: &'s [Point],
     index: &'s ScanIndex,
+    /// The sensor's imperfections, as the scan shows them (`--sensor-effects scan`).
+    range_noise: Option<&'s RangeNoise>,
 }
 
 impl Workspace {
@@ -163,6 +174,26 @@ impl Workspace {
         tag: Option<&Path>,
     ) -> Result<(IndexedScan<'s>, Layer<'s>, &'s mut Vec<[f64; 3]>)> {
         self.index.rebuild(points, labels, ctx.surfaces, ctx.rules);
+        self.range_noise = None;
+        let effects = ctx.sensor_effects == SensorEffects::Scan;
+        // The effects are read off the scan's planar ground, ring by ring.
+        let range_noise = |sensor: Option<&rings::SensorEstimate>| -> Result<Option<RangeNoise>> {
+            if !effects {
+                return Ok(None);
+            }
+            let sensor = sensor.ok_or_else(|| {
+                Error::usage("--sensor-effects scan: the scan's rings cannot be estimated")
+            })?;
+            let ground = |l: u16| ctx.surfaces.contains(Label::new(l, 0));
+            RangeNoise::estimate(points, labels, sensor, ground)
+                .map(Some)
+                .ok_or_else(|| {
+                    Error::usage(
+                        "--sensor-effects scan: too little allowed ground on any ring to read \
+                         the sensor's range noise from",
+                    )
+                })
+        };
         let (angles, samples) = (&mut self.angles, &mut self.samples);
         let layer = match ctx.sampling {
             SamplingMode::RangeImage => {
@@ -173,6 +204,7 @@ impl Workspace {
                 // cannot be recovered keeps the paper's layout (objects after the scan). A
                 // scan stored firing by firing has its objects take its firings' slots.
                 self.sensor = rings::estimate_scan(points, tag, ctx.projection.h).ok();
+                self.range_noise = range_noise(self.sensor.as_ref())?;
                 self.firing = (self.sensor.as_ref())
                     .and_then(|s| FiringSlots::of(s, points, ctx.rules.radius_m));
                 let layer = self.range_image.as_mut().expect("just made");
@@ -189,6 +221,7 @@ impl Workspace {
                 // SemanticPOSS's tag grid has the sensor's beams as rows; it is read only for
                 // the scans that receive objects.
                 let sensor = rings::estimate_scan(points, tag, ctx.projection.h)?;
+                self.range_noise = range_noise(Some(&sensor))?;
                 // The moving mode casts from where the sensor was at each firing, when the
                 // sweep's motion explains the rings (a still sensor is the plain mode).
                 let motion = (ctx.sampling == SamplingMode::RaycastMoving)
@@ -205,6 +238,7 @@ impl Workspace {
         let scan = IndexedScan {
             points,
             index: &self.index,
+            range_noise: self.range_noise.as_ref(),
         };
         Ok((scan, layer, &mut self.placed))
     }
@@ -403,7 +437,7 @@ struct ShadedObject {
 /// An object's points on their beams (§4 emission), shaded (§5).
 fn shade(
     ctx: &Context,
-    beams: ObjectBeams,
+    beams: &ObjectBeams,
     placement: &Placement,
     scan_intensity: &ScanIntensity,
     rng: &mut ChaCha8Rng,
@@ -423,9 +457,35 @@ fn shade(
         .collect();
     ShadedObject {
         points,
-        rings: beams.rings,
-        replaces: beams.replaces,
+        rings: beams.rings.clone(),
+        replaces: beams.replaces.clone(),
     }
+}
+
+/// Each object point moved along its beam by N(0, σ) of its ring, σ read off the scan
+/// (`effects::RangeNoise`), one draw per point in emission order after its shading; a point
+/// the draw would put past the placement radius stays where it was.
+fn add_range_noise(
+    mut shaded: ShadedObject,
+    beams: &ObjectBeams,
+    noise: &RangeNoise,
+    radius_m: f64,
+    rng: &mut ChaCha8Rng,
+) -> ShadedObject {
+    for (p, (hit, &ring)) in shaded
+        .points
+        .iter_mut()
+        .zip(beams.hits.iter().zip(&beams.rings))
+    {
+        let sigma = noise.sigma_m.get(ring as usize).copied().unwrap_or(0.0);
+        let n = crate::math::gaussian(rng, sigma);
+        let d = hit.direction;
+        let q = [0, 1, 2].map(|k| (p[k] as f64 + n * d[k]) as f32);
+        if (q[0] as f64).hypot(q[1] as f64) <= radius_m - 1e-4 {
+            p[..3].copy_from_slice(&q);
+        }
+    }
+    shaded
 }
 
 /// Each object's points with the anomaly label and its fresh instance id.

@@ -1,0 +1,164 @@
+//! `--sensor-effects scan` (issue "Sensor effects from the scan"), so far its range noise: on
+//! the real KITTI scans the estimate is a property of the sensor (the same per ring in two
+//! scans), the objects' surfaces become as noisy as the real objects' at the same range, the
+//! smoothness rule stops finding them, `verify` regenerates the run, and the paper's mode is
+//! untouched (its goldens are the other tests').
+
+mod common;
+
+use std::path::Path;
+
+use common::*;
+use lidar_ood::effects::RangeNoise;
+use serde_json::Value;
+
+fn ground(l: u16) -> bool {
+    matches!(l, 40 | 44 | 48 | 49 | 60)
+}
+
+#[test]
+fn the_range_noise_of_a_real_scans_rings_is_the_sensors() {
+    let Some(real) = real_data() else { return };
+    let dir = real.join("semantickitti/sequences/00");
+    let noise: Vec<RangeNoise> = ["000000", "000001"]
+        .iter()
+        .map(|id| {
+            let (p, l) = lidar_ood::io::read_labeled_scan(
+                &dir.join(format!("velodyne/{id}.bin")),
+                &dir.join(format!("labels/{id}.label")),
+            )
+            .unwrap();
+            let sensor = lidar_ood::rings::estimate(&p).unwrap();
+            RangeNoise::estimate(&p, &l, &sensor, ground).unwrap()
+        })
+        .collect();
+    // Each ring that sees the ground is read from its own (the upper ones, looking above the
+    // horizon, take the others' median): 4-25 mm, and the two scans, a tenth of a second
+    // apart, agree laser by laser.
+    let mut read = 0;
+    for (k, (a, b)) in noise[0].sigma_m.iter().zip(&noise[1].sigma_m).enumerate() {
+        assert!((0.004..0.025).contains(a), "ring {k}: {a}");
+        if noise[0].triples[k] > 0 && noise[1].triples[k] > 0 {
+            read += 1;
+            assert!((a / b - 1.0).abs() < 0.2, "ring {k}: {a} and {b}");
+        }
+    }
+    assert!(read >= 40, "only {read} rings read");
+    let spread = |n: &RangeNoise| {
+        let v = &n.sigma_m;
+        v.iter().cloned().fold(0.0, f64::max) / v.iter().cloned().fold(1.0, f64::min)
+    };
+    assert!(
+        spread(&noise[0]) > 1.8,
+        "the lasers differ: {}",
+        spread(&noise[0])
+    );
+}
+
+fn audit(dataset: &Path, base: &Path) -> Value {
+    let json = dataset.with_extension("json");
+    run_ok(&[
+        "audit",
+        "--dataset",
+        s(dataset),
+        "--base",
+        s(base),
+        "--json",
+        s(&json),
+    ]);
+    serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap()
+}
+
+fn find<'a>(list: &'a Value, key: &str, name: &str) -> &'a Value {
+    list.as_array()
+        .unwrap()
+        .iter()
+        .find(|d| d[key] == name)
+        .unwrap_or_else(|| panic!("no {name}"))
+}
+
+#[test]
+fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
+    let Some(real) = real_data() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    // 12 scans cycling the two real ones, each its own draws.
+    let base = dir.path().join("base");
+    let from = real.join("semantickitti/sequences/00");
+    for sub in ["velodyne", "labels"] {
+        std::fs::create_dir_all(base.join("sequences/00").join(sub)).unwrap();
+    }
+    for i in 0..12 {
+        for (sub, ext) in [("velodyne", "bin"), ("labels", "label")] {
+            std::fs::copy(
+                from.join(sub).join(format!("{:06}.{ext}", i % 2)),
+                base.join(format!("sequences/00/{sub}/{i:06}.{ext}")),
+            )
+            .unwrap();
+        }
+    }
+    let manifest = real_class_manifest(dir.path(), 1.0);
+    let modelnet = real.join("modelnet");
+    let generate = |out: &Path, effects: &str| {
+        let mut a = generate_cmd(s(&manifest), "multi", &base, &modelnet, out);
+        a.extend(["--sequences", "00", "--sampling", "raycast-moving"]);
+        a.extend(["--sensor-effects", effects]);
+        run_ok(&a)
+    };
+    let (plain, rough) = (dir.path().join("plain"), dir.path().join("rough"));
+    generate(&plain, "none");
+    generate(&rough, "scan");
+    let (a, b) = (audit(&plain, &base), audit(&rough, &base));
+    let noise = |r: &Value, k: &str| {
+        find(&r["objects"]["cues"], "cue", "surface-noise")[k]
+            .as_f64()
+            .unwrap()
+    };
+    eprintln!(
+        "surface noise, inserted / real mm: plain {:.2} / {:.2}, scan {:.2} / {:.2}",
+        noise(&a, "inserted_median"),
+        noise(&a, "real_median"),
+        noise(&b, "inserted_median"),
+        noise(&b, "real_median")
+    );
+    // Perfect surfaces before (a tenth of the real objects' roughness, range-matched), about
+    // the real objects' after: 0.67x here (7.4 against 11.2 mm; 1.15x on the README's 30
+    // scans, whose range bins weigh other cars).
+    assert!(noise(&a, "inserted_median") < 0.2 * noise(&a, "real_median"));
+    let ratio = noise(&b, "inserted_median") / noise(&b, "real_median");
+    assert!((0.5..=1.5).contains(&ratio), "surface noise ratio {ratio}");
+    // The smoothness rule no longer finds them.
+    let smooth = |r: &Value| find(&r["detectors"], "name", "smoothness").clone();
+    eprintln!("smoothness: plain {}, scan {}", smooth(&a), smooth(&b));
+    assert!(smooth(&b)["ap"].as_f64().unwrap() <= 2.0, "{}", smooth(&b));
+    assert!(
+        smooth(&b)["auroc"].as_f64().unwrap() <= 60.0,
+        "{}",
+        smooth(&b)
+    );
+    // The run records the option, is refused as another run's, and verify regenerates it.
+    let ds: Value =
+        serde_json::from_str(&std::fs::read_to_string(rough.join("dataset.json")).unwrap())
+            .unwrap();
+    assert_eq!(ds["identity"]["sensor_effects"], "scan");
+    let plain_ds = std::fs::read_to_string(plain.join("dataset.json")).unwrap();
+    assert!(
+        !plain_ds.contains("sensor_effects"),
+        "the paper's mode writes what it wrote"
+    );
+    let mut again = generate_cmd(s(&manifest), "multi", &base, &modelnet, &rough);
+    again.extend(["--sequences", "00", "--sampling", "raycast-moving"]);
+    let e = run_err(&again);
+    assert!(e.contains("sensor_effects"), "{e}");
+    let v = run_ok(&[
+        "verify",
+        "--dataset",
+        s(&rough),
+        "--base",
+        s(&base),
+        "--modelnet",
+        s(&modelnet),
+        "--sample",
+        "12",
+    ]);
+    assert!(v.contains("12 scans re-generated"), "{v}");
+}
