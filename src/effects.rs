@@ -2,7 +2,7 @@
 //! §5b): inserted objects as imperfect as the real surfaces around them. The paper's mode
 //! (`none`, the default) leaves objects perfect; its outputs are unchanged by this module.
 //!
-//! So far one effect: **range noise per ring.** On the scan's own locally planar surfaces
+//! Two effects so far. **Range noise per ring.** On the scan's own locally planar surfaces
 //! (the ground classes the split allows objects on), three consecutive returns of a ring,
 //! each within 1.5 native steps of the next, give the second difference of their ranges,
 //! e = r_b − (r_a + r_c) / 2. On a plane seen along a ring the ranges' own curvature is far
@@ -11,6 +11,11 @@
 //! deviation, robust to edges and the odd non-planar triple). A ring with fewer than
 //! `MIN_TRIPLES` triples takes the median σ of the rings that have them. Each object point then
 //! moves along its beam by N(0, σ of its ring), drawn from the scan's stream.
+//!
+//! **The intensity response** (`IntensityResponse`): how often the scan reads exactly 0, by
+//! range and by the level its neighbours read, and how far a non-zero value lies from that
+//! level; an object point's Lambertian value is then its expectation, in place of the paper's
+//! Gaussian noise.
 
 use crate::io::{Label, Point};
 use crate::rings::{median, RingSource, SensorEstimate};
@@ -53,6 +58,33 @@ impl std::str::FromStr for SensorEffects {
             "scan" => Ok(SensorEffects::Scan),
             _ => Err(format!("{s:?}: expected none or scan")),
         }
+    }
+}
+
+/// Every effect of one scan, as `--sensor-effects scan` gives it to the objects.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScanEffects {
+    pub range_noise: RangeNoise,
+    pub intensity: IntensityResponse,
+}
+
+impl ScanEffects {
+    /// Estimate every effect from the scan (`ground`: the labels range noise is read on);
+    /// what cannot be estimated is named.
+    pub fn estimate(
+        points: &[Point],
+        labels: &[Label],
+        sensor: &SensorEstimate,
+        ground: impl Fn(u16) -> bool,
+    ) -> Result<Self, String> {
+        let range_noise = RangeNoise::estimate(points, labels, sensor, ground)
+            .ok_or("too little allowed ground on any ring to read the sensor's range noise from")?;
+        let intensity = IntensityResponse::estimate(points, sensor)
+            .ok_or("too few returns with ring neighbours to read the intensity response from")?;
+        Ok(ScanEffects {
+            range_noise,
+            intensity,
+        })
     }
 }
 
@@ -132,6 +164,180 @@ impl RangeNoise {
     }
 }
 
+/// Range bins of the intensity response: upper edges, m.
+const RESPONSE_RANGES_M: [f64; 4] = [10.0, 20.0, 35.0, f64::INFINITY];
+/// Expected-intensity bins: this many, between quantiles of the scan's expected values.
+const LEVELS: usize = 8;
+/// A bin's zero share is read from at least this many returns (else its range bin's).
+const MIN_BIN_RETURNS: usize = 50;
+/// At most this many ratios are kept per range bin (evenly over the scan).
+const MAX_RATIOS: usize = 4096;
+/// A return's neighbours: up to this many on each side along its ring, within
+/// `NEIGHBOUR_STEPS` native steps of the next.
+const NEIGHBOURS: usize = 2;
+
+/// How the scan's sensor turns an expected intensity into what it writes, read from the scan:
+/// how often it writes exactly 0, and how far a value lies from its neighbours'. A return's
+/// expected intensity is the mean of its non-zero ring neighbours (up to 2 on each side, each
+/// within 1.5 native steps of the next, at least 2 of them non-zero).
+#[derive(Debug, Clone, PartialEq)]
+pub struct IntensityResponse {
+    /// Inner edges between the expected-intensity bins (quantiles of the scan's).
+    pub level_edges: Vec<f64>,
+    /// Per range bin (`RESPONSE_RANGES_M`), per level bin: the share of returns that read 0.
+    pub zero_share: Vec<[f64; LEVELS]>,
+    /// Per range bin: sorted ratios of a non-zero return to its expected intensity.
+    pub ratios: Vec<Vec<f64>>,
+}
+
+impl IntensityResponse {
+    /// Estimate from the scan's points with its rings; None with too few returns to tell.
+    pub fn estimate(points: &[Point], sensor: &SensorEstimate) -> Option<Self> {
+        let rings = ring_members(points, sensor);
+        // (expected, range, value) of every return with an expectation.
+        let mut seen: Vec<(f64, f64, f64)> = Vec::new();
+        for (k, m) in rings.iter().enumerate() {
+            let step = sensor.rings[k].azimuth_step_deg;
+            for t in 0..m.len() {
+                let p = &points[m[t] as usize];
+                let r = range_m(p);
+                if r < MIN_RANGE_M {
+                    continue;
+                }
+                let (mut sum, mut n) = (0.0, 0);
+                for dir in [-1i64, 1] {
+                    let mut last = t;
+                    for d in 1..=NEIGHBOURS as i64 {
+                        let u = t as i64 + dir * d;
+                        if u < 0 || u as usize >= m.len() {
+                            break;
+                        }
+                        let q = &points[m[u as usize] as usize];
+                        if azimuth_gap_deg(q, &points[m[last] as usize]) > NEIGHBOUR_STEPS * step {
+                            break;
+                        }
+                        last = u as usize;
+                        if q[3] > 0.0 {
+                            sum += q[3] as f64;
+                            n += 1;
+                        }
+                    }
+                }
+                if n >= 2 {
+                    seen.push((sum / n as f64, r, p[3] as f64));
+                }
+            }
+        }
+        if seen.len() < LEVELS * MIN_BIN_RETURNS {
+            return None;
+        }
+        let mut levels: Vec<f64> = seen.iter().map(|s| s.0).collect();
+        levels.sort_by(f64::total_cmp);
+        let level_edges: Vec<f64> = (1..LEVELS)
+            .map(|q| levels[q * levels.len() / LEVELS])
+            .collect();
+        let bins = RESPONSE_RANGES_M.len();
+        let (mut zeros, mut counts) = (vec![[0usize; LEVELS]; bins], vec![[0usize; LEVELS]; bins]);
+        let mut ratios: Vec<Vec<f64>> = vec![Vec::new(); bins];
+        for &(e, r, v) in &seen {
+            let (b, l) = (range_bin(r), level_bin(&level_edges, e));
+            counts[b][l] += 1;
+            if v == 0.0 {
+                zeros[b][l] += 1;
+            } else {
+                ratios[b].push(v / e);
+            }
+        }
+        let all_ratios: Vec<f64> = ratios.iter().flatten().copied().collect();
+        let zero_share = (0..bins)
+            .map(|b| {
+                let (z, c): (usize, usize) = (zeros[b].iter().sum(), counts[b].iter().sum());
+                let overall = if c > 0 { z as f64 / c as f64 } else { 0.0 };
+                let mut row = [overall; LEVELS];
+                for l in 0..LEVELS {
+                    if counts[b][l] >= MIN_BIN_RETURNS {
+                        row[l] = zeros[b][l] as f64 / counts[b][l] as f64;
+                    }
+                }
+                row
+            })
+            .collect();
+        let ratios = ratios
+            .into_iter()
+            .map(|mut v| {
+                if v.len() < MIN_BIN_RETURNS {
+                    v = all_ratios.clone();
+                }
+                let stride = v.len().div_ceil(MAX_RATIOS).max(1);
+                let mut kept: Vec<f64> = v.into_iter().step_by(stride).collect();
+                kept.sort_by(f64::total_cmp);
+                kept
+            })
+            .collect();
+        Some(IntensityResponse {
+            level_edges,
+            zero_share,
+            ratios,
+        })
+    }
+
+    /// What the sensor writes for a return of expected intensity `expected` at `range` m:
+    /// 0 with the scan's zero share there, else `expected` times one of the scan's ratios.
+    pub fn draw(&self, expected: f64, range: f64, rng: &mut impl rand::Rng) -> f64 {
+        let b = range_bin(range);
+        let p0 = self.zero_share[b][level_bin(&self.level_edges, expected)];
+        let u: f64 = rng.random();
+        let ratios = &self.ratios[b];
+        let k = rng.random_range(0..ratios.len().max(1));
+        if u < p0 || ratios.is_empty() {
+            0.0
+        } else {
+            expected * ratios[k]
+        }
+    }
+}
+
+fn range_bin(r: f64) -> usize {
+    RESPONSE_RANGES_M
+        .iter()
+        .position(|&e| r < e)
+        .unwrap_or(RESPONSE_RANGES_M.len() - 1)
+}
+
+fn level_bin(edges: &[f64], e: f64) -> usize {
+    edges.partition_point(|&x| x <= e)
+}
+
+fn range_m(p: &Point) -> f64 {
+    let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
+    (x * x + y * y + z * z).sqrt()
+}
+
+fn azimuth_gap_deg(a: &Point, b: &Point) -> f64 {
+    let az = |p: &Point| crate::math::atan2(p[1] as f64, p[0] as f64).to_degrees();
+    let d = (az(a) - az(b)).abs();
+    d.min(360.0 - d)
+}
+
+/// Each ring's points along its turn: the stored order, or azimuth order for rings found by
+/// clustering elevations.
+fn ring_members(points: &[Point], sensor: &SensorEstimate) -> Vec<Vec<u32>> {
+    let mut members: Vec<Vec<u32>> = vec![Vec::new(); sensor.rings.len()];
+    for (i, &r) in sensor.ring_of.iter().enumerate() {
+        members[r as usize].push(i as u32);
+    }
+    if sensor.source == RingSource::ElevationClusters {
+        let az = |i: u32| {
+            let p = &points[i as usize];
+            crate::math::atan2(p[1] as f64, p[0] as f64)
+        };
+        for m in &mut members {
+            m.sort_by(|&a, &b| az(a).total_cmp(&az(b)));
+        }
+    }
+    members
+}
+
 /// 1.4826 × the median absolute deviation from the median: σ for Gaussian values.
 fn mad_sigma(v: &mut [f64]) -> f64 {
     let m = median(v).unwrap_or(0.0);
@@ -143,6 +349,39 @@ fn mad_sigma(v: &mut [f64]) -> f64 {
 mod tests {
     use super::*;
     use crate::synth::{synthetic_scan, SensorProfile};
+
+    /// A synthetic scan whose returns read 0 with probability 0.2 whatever their level, on a
+    /// 0.01 grid: the estimate reads 0.2 in every bin it can tell, and ratios about 1.
+    #[test]
+    fn the_zero_share_is_read_back_from_a_scan_of_known_zeros() {
+        use rand::{Rng, SeedableRng};
+        let profile = SensorProfile::builtin("semantickitti").unwrap();
+        let (mut points, _) = synthetic_scan(&profile, 0, 1).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for p in &mut points {
+            let zero = rng.random::<f64>() < 0.2;
+            p[3] = if zero {
+                0.0
+            } else {
+                (p[3] * 100.0).round() / 100.0
+            };
+        }
+        let sensor = crate::rings::estimate(&points).unwrap();
+        let r = IntensityResponse::estimate(&points, &sensor).unwrap();
+        for (b, row) in r.zero_share.iter().enumerate() {
+            for (l, z) in row.iter().enumerate() {
+                assert!((z - 0.2).abs() < 0.04, "range bin {b}, level {l}: {z}");
+            }
+        }
+        for v in &r.ratios {
+            let median = v[v.len() / 2];
+            assert!((median - 1.0).abs() < 0.05, "median ratio {median}");
+        }
+        // Drawn back: a fifth zeros, the rest about the expectation.
+        let draws: Vec<f64> = (0..4000).map(|_| r.draw(0.3, 15.0, &mut rng)).collect();
+        let zeros = draws.iter().filter(|&&v| v == 0.0).count() as f64 / draws.len() as f64;
+        assert!((zeros - 0.2).abs() < 0.03, "{zeros}");
+    }
 
     /// The synthetic KITTI-like sensor adds N(0, 0.015 m) to every range: the estimate finds
     /// it ring by ring on the scene's road and sidewalks (13.7-17.1 mm on scene 0).

@@ -1,4 +1,5 @@
-//! `--sensor-effects scan` (issue "Sensor effects from the scan"), so far its range noise: on
+//! `--sensor-effects scan` (issue "Sensor effects from the scan"), so far its range noise and
+//! intensity response: on
 //! the real KITTI scans the estimate is a property of the sensor (the same per ring in two
 //! scans), the objects' surfaces become as noisy as the real objects' at the same range, the
 //! smoothness rule stops finding them, `verify` regenerates the run, and the paper's mode is
@@ -126,6 +127,15 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
     assert!(noise(&a, "inserted_median") < 0.2 * noise(&a, "real_median"));
     let ratio = noise(&b, "inserted_median") / noise(&b, "real_median");
     assert!((0.5..=1.5).contains(&ratio), "surface noise ratio {ratio}");
+    // The objects now read 0 sometimes, and vary more, as the scan's sensor does at their
+    // level (still far from the real cars, which are darker: PROTOCOL.md §5b).
+    let cue =
+        |r: &Value, c: &str, k: &str| find(&r["objects"]["cues"], "cue", c)[k].as_f64().unwrap();
+    assert_eq!(cue(&a, "zero-share", "inserted_median"), 0.0);
+    assert!(cue(&b, "zero-share", "inserted_median") > 0.0);
+    assert!(
+        cue(&b, "intensity-cv", "inserted_median") > cue(&a, "intensity-cv", "inserted_median")
+    );
     // The smoothness rule no longer finds them.
     let smooth = |r: &Value| find(&r["detectors"], "name", "smoothness").clone();
     eprintln!("smoothness: plain {}, scan {}", smooth(&a), smooth(&b));

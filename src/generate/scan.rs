@@ -8,7 +8,7 @@ use std::sync::Arc;
 
 use rand_chacha::ChaCha8Rng;
 
-use crate::effects::{RangeNoise, SensorEffects};
+use crate::effects::{IntensityResponse, RangeNoise, ScanEffects, SensorEffects};
 use crate::error::{Error, Result};
 use crate::io::{Label, Point};
 use crate::manifest::{ClassTable, PlacementRules, SamplingMode, SplitRules};
@@ -85,8 +85,8 @@ pub struct Workspace {
     sensor: Option<rings::SensorEstimate>,
     /// Its firing slots, for a scan stored firing by firing.
     firing: Option<FiringSlots>,
-    /// The scan's range noise per ring, with `--sensor-effects scan`.
-    range_noise: Option<RangeNoise>,
+    /// The scan's sensor effects, with `--sensor-effects scan`.
+    effects: Option<ScanEffects>,
     /// The placed vertices of the proposal being checked.
     placed: Vec<[f64; 3]>,
     /// The range image's surface sampling buffers.
@@ -120,10 +120,18 @@ pub fn generate_scan(
     let shaded: Vec<ShadedObject> = (0..placements.len())
         .map(|k| {
             let beams = layer.object_beams(k, scan.points, &removed);
-            let shaded = shade(ctx, &beams, &placements[k], &scan.index.intensity, rng);
+            let response = scan.effects.map(|e| &e.intensity);
+            let shaded = shade(
+                ctx,
+                &beams,
+                &placements[k],
+                &scan.index.intensity,
+                response,
+                rng,
+            );
             // sensor effects (§5b, opt-in): the scan's own range noise along each beam.
-            match scan.range_noise {
-                Some(noise) => add_range_noise(shaded, &beams, noise, ctx.rules.radius_m, rng),
+            match scan.effects {
+                Some(e) => add_range_noise(shaded, &beams, &e.range_noise, ctx.rules.radius_m, rng),
                 None => shaded,
             }
         })
@@ -159,7 +167,7 @@ struct IndexedScan<'s> {
     points: &'s [Point],
     index: &'s ScanIndex,
     /// The sensor's imperfections, as the scan shows them (`--sensor-effects scan`).
-    range_noise: Option<&'s RangeNoise>,
+    effects: Option<&'s ScanEffects>,
 }
 
 impl Workspace {
@@ -174,25 +182,20 @@ impl Workspace {
         tag: Option<&Path>,
     ) -> Result<(IndexedScan<'s>, Layer<'s>, &'s mut Vec<[f64; 3]>)> {
         self.index.rebuild(points, labels, ctx.surfaces, ctx.rules);
-        self.range_noise = None;
-        let effects = ctx.sensor_effects == SensorEffects::Scan;
-        // The effects are read off the scan's planar ground, ring by ring.
-        let range_noise = |sensor: Option<&rings::SensorEstimate>| -> Result<Option<RangeNoise>> {
-            if !effects {
+        self.effects = None;
+        let wanted = ctx.sensor_effects == SensorEffects::Scan;
+        // The effects are read off the scan itself, ring by ring (range noise on its ground).
+        let effects = |sensor: Option<&rings::SensorEstimate>| -> Result<Option<ScanEffects>> {
+            if !wanted {
                 return Ok(None);
             }
             let sensor = sensor.ok_or_else(|| {
                 Error::usage("--sensor-effects scan: the scan's rings cannot be estimated")
             })?;
             let ground = |l: u16| ctx.surfaces.contains(Label::new(l, 0));
-            RangeNoise::estimate(points, labels, sensor, ground)
+            ScanEffects::estimate(points, labels, sensor, ground)
                 .map(Some)
-                .ok_or_else(|| {
-                    Error::usage(
-                        "--sensor-effects scan: too little allowed ground on any ring to read \
-                         the sensor's range noise from",
-                    )
-                })
+                .map_err(|why| Error::usage(format!("--sensor-effects scan: {why}")))
         };
         let (angles, samples) = (&mut self.angles, &mut self.samples);
         let layer = match ctx.sampling {
@@ -204,7 +207,7 @@ impl Workspace {
                 // cannot be recovered keeps the paper's layout (objects after the scan). A
                 // scan stored firing by firing has its objects take its firings' slots.
                 self.sensor = rings::estimate_scan(points, tag, ctx.projection.h).ok();
-                self.range_noise = range_noise(self.sensor.as_ref())?;
+                self.effects = effects(self.sensor.as_ref())?;
                 self.firing = (self.sensor.as_ref())
                     .and_then(|s| FiringSlots::of(s, points, ctx.rules.radius_m));
                 let layer = self.range_image.as_mut().expect("just made");
@@ -221,7 +224,7 @@ impl Workspace {
                 // SemanticPOSS's tag grid has the sensor's beams as rows; it is read only for
                 // the scans that receive objects.
                 let sensor = rings::estimate_scan(points, tag, ctx.projection.h)?;
-                self.range_noise = range_noise(Some(&sensor))?;
+                self.effects = effects(Some(&sensor))?;
                 // The moving mode casts from where the sensor was at each firing, when the
                 // sweep's motion explains the rings (a still sensor is the plain mode).
                 let motion = (ctx.sampling == SamplingMode::RaycastMoving)
@@ -238,7 +241,7 @@ impl Workspace {
         let scan = IndexedScan {
             points,
             index: &self.index,
-            range_noise: self.range_noise.as_ref(),
+            effects: self.effects.as_ref(),
         };
         Ok((scan, layer, &mut self.placed))
     }
@@ -440,6 +443,7 @@ fn shade(
     beams: &ObjectBeams,
     placement: &Placement,
     scan_intensity: &ScanIntensity,
+    response: Option<&IntensityResponse>,
     rng: &mut ChaCha8Rng,
 ) -> ShadedObject {
     let class = ctx
@@ -451,7 +455,7 @@ fn shade(
         rho_mean: ctx.classes.rho_mean,
         noise_fraction: ctx.classes.noise_sigma_fraction,
     };
-    let intensity = object_intensity(&material, scan_intensity, &beams.hits, rng);
+    let intensity = object_intensity(&material, scan_intensity, &beams.hits, response, rng);
     let points = (beams.xyz.iter().zip(&intensity))
         .map(|(p, &i)| [p[0], p[1], p[2], i])
         .collect();

@@ -1,5 +1,6 @@
 //! Stage "shade": Lambertian intensity of object points (§5).
 
+use crate::effects::IntensityResponse;
 use crate::intensity::IntensityGrid;
 use crate::math::gaussian;
 use rand_chacha::ChaCha8Rng;
@@ -42,11 +43,14 @@ pub struct BeamHit {
 
 /// i = ρ |⟨n, r̂⟩| / d², scaled so the object's mean is scan_mean · ρ / ρ̄, plus
 /// N(0, σ · scan_mean), clamped to the scan's own range (within [0, max]), then put on the
-/// scan's intensity grid when it has one. One value per hit.
+/// scan's intensity grid when it has one. One value per hit. With the scan's own `response`
+/// (`--sensor-effects scan`), the scaled value is the expectation the sensor's response
+/// draws from (its zeros, its spread) instead of the Gaussian.
 pub fn object_intensity(
     material: &Material,
     scan: &ScanIntensity,
     hits: &[BeamHit],
+    response: Option<&IntensityResponse>,
     rng: &mut ChaCha8Rng,
 ) -> Vec<f32> {
     let Material {
@@ -71,9 +75,14 @@ pub fn object_intensity(
     let sigma = (noise_fraction * scan.mean).max(0.0);
     let (lo, hi) = (scan.min.max(0.0), scan.max.max(0.0));
     raw.into_iter()
-        .map(|v| {
+        .zip(hits)
+        .map(|(v, hit)| {
             let base = if raw_mean > 0.0 { v * gain } else { target };
-            let v = (base + gaussian(rng, sigma)).clamp(lo, hi);
+            let v = match response {
+                Some(r) => r.draw(base, hit.range, rng),
+                None => base + gaussian(rng, sigma),
+            };
+            let v = v.clamp(lo, hi);
             match &scan.grid {
                 Some(grid) => grid.snap(v),
                 None => v as f32,
@@ -108,7 +117,13 @@ mod tests {
                 normal,
             })
             .collect();
-        object_intensity(&material, &scan, &hits, &mut ChaCha8Rng::seed_from_u64(7))
+        object_intensity(
+            &material,
+            &scan,
+            &hits,
+            None,
+            &mut ChaCha8Rng::seed_from_u64(7),
+        )
     }
 
     #[test]
