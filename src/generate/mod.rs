@@ -216,7 +216,9 @@ impl std::fmt::Display for Summary {
         if let Some(holder) = &self.finalized_by {
             write!(
                 f,
-                "; the dataset files are being written by process {holder}"
+                "; the dataset files are being written by process {holder} (if it is gone, \
+                 run again: a dead process's lock is taken over, on another host after 15 \
+                 minutes)"
             )?;
         }
         if !self.finalized {

@@ -116,26 +116,9 @@ pub fn generate_scan(
     // occlude (§4): the scan points that lie behind an object.
     let (removed, removed_per_object) = layer.occluded_scan_points(scan.points, scan.index);
     // re-project and shade (§4-5): one point per object-won cell (or, in a scan stored firing
-    // by firing, per firing it hides), with its intensity.
-    let shaded: Vec<ShadedObject> = (0..placements.len())
-        .map(|k| {
-            let beams = layer.object_beams(k, scan.points, &removed);
-            let response = scan.effects.map(|e| &e.intensity);
-            let shaded = shade(
-                ctx,
-                &beams,
-                &placements[k],
-                &scan.index.intensity,
-                response,
-                rng,
-            );
-            // sensor effects (§5b, opt-in): the scan's own range noise along each beam.
-            match scan.effects {
-                Some(e) => add_range_noise(shaded, &beams, &e.range_noise, ctx.rules.radius_m, rng),
-                None => shaded,
-            }
-        })
-        .collect();
+    // by firing, per firing it hides), with its intensity; with sensor effects (§5b, opt-in)
+    // as imperfect as the scan's own returns.
+    let shaded = reproject_and_shade(ctx, &scan, &layer, &placements, &removed, rng);
     // order (§6): each object point where the sensor would have written it.
     let slots = {
         let objects: Vec<ObjectOrder> = (shaded.iter())
@@ -435,6 +418,29 @@ struct ShadedObject {
     points: Vec<Point>,
     rings: Vec<u16>,
     replaces: Option<Vec<u32>>,
+}
+
+/// Every placed object's points on their beams, shaded, with the scan's sensor effects when
+/// the run asks for them.
+fn reproject_and_shade(
+    ctx: &Context,
+    scan: &IndexedScan,
+    layer: &Layer,
+    placements: &[Placement],
+    removed: &[u32],
+    rng: &mut ChaCha8Rng,
+) -> Vec<ShadedObject> {
+    let response = scan.effects.map(|e| &e.intensity);
+    (placements.iter().enumerate())
+        .map(|(k, placement)| {
+            let beams = layer.object_beams(k, scan.points, removed);
+            let shaded = shade(ctx, &beams, placement, &scan.index.intensity, response, rng);
+            match scan.effects {
+                Some(e) => add_range_noise(shaded, &beams, &e.range_noise, ctx.rules.radius_m, rng),
+                None => shaded,
+            }
+        })
+        .collect()
 }
 
 /// An object's points on their beams (§4 emission), shaded (§5).
