@@ -2,7 +2,7 @@
 //! §5b): inserted objects as imperfect as the real surfaces around them. The paper's mode
 //! (`none`, the default) leaves objects perfect; its outputs are unchanged by this module.
 //!
-//! Two effects so far. **Range noise per ring.** On the scan's own locally planar surfaces
+//! Three effects so far. **Range noise per ring.** On the scan's own locally planar surfaces
 //! (the ground classes the split allows objects on), three consecutive returns of a ring,
 //! each within 1.5 native steps of the next, give the second difference of their ranges,
 //! e = r_b − (r_a + r_c) / 2. On a plane seen along a ring the ranges' own curvature is far
@@ -16,6 +16,9 @@
 //! range and by the level its neighbours read, and how far a non-zero value lies from that
 //! level; an object point's Lambertian value is then its expectation, in place of the paper's
 //! Gaussian noise.
+//!
+//! **Ray drop** (`RayDrop`): how often a ring's laser fires at a surface and gets nothing back,
+//! from the holes in the scan's own surfaces; object points are lost at that rate.
 
 use crate::io::{Label, Point};
 use crate::rings::{median, RingSource, SensorEstimate};
@@ -66,6 +69,7 @@ impl std::str::FromStr for SensorEffects {
 pub struct ScanEffects {
     pub range_noise: RangeNoise,
     pub intensity: IntensityResponse,
+    pub ray_drop: RayDrop,
 }
 
 impl ScanEffects {
@@ -81,10 +85,66 @@ impl ScanEffects {
             .ok_or("too little allowed ground on any ring to read the sensor's range noise from")?;
         let intensity = IntensityResponse::estimate(points, sensor)
             .ok_or("too few returns with ring neighbours to read the intensity response from")?;
+        let ray_drop = RayDrop::estimate(points, sensor);
         Ok(ScanEffects {
             range_noise,
             intensity,
+            ray_drop,
         })
+    }
+}
+
+/// A hole in a ring is a drop on a surface when the returns on either side are this close in
+/// range (m); a wider step is an edge, where the beam may have gone past everything.
+const SURFACE_STEP_M: f64 = 0.3;
+/// Drops are counted among returns up to this range (beyond, the sky and the range limit).
+const DROP_RANGE_M: f64 = 50.0;
+
+/// How often each ring's laser fires at a surface and gets nothing back, read from the scan's
+/// own holes: between two consecutive returns of a ring on one surface (their ranges within
+/// 0.3 m, both 2.5-50 m out), a gap of k native steps (rounded, k ≥ 2) lost k − 1 firings;
+/// the ring's drop rate is lost / (returns + lost). A scan stored firing by firing keeps its
+/// no-returns as points, and its objects keep every return (rate 0).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RayDrop {
+    pub rate: Vec<f64>,
+}
+
+impl RayDrop {
+    pub fn estimate(points: &[Point], sensor: &SensorEstimate) -> Self {
+        if sensor.source == RingSource::FiringOrder {
+            return RayDrop {
+                rate: vec![0.0; sensor.rings.len()],
+            };
+        }
+        let members = ring_members(points, sensor);
+        let rate = (members.iter().enumerate())
+            .map(|(k, m)| {
+                let step = sensor.rings[k].azimuth_step_deg;
+                let (mut returns, mut lost) = (0usize, 0usize);
+                for w in m.windows(2) {
+                    let (a, b) = (&points[w[0] as usize], &points[w[1] as usize]);
+                    let (ra, rb) = (range_m(a), range_m(b));
+                    if !(MIN_RANGE_M..=DROP_RANGE_M).contains(&ra)
+                        || !(MIN_RANGE_M..=DROP_RANGE_M).contains(&rb)
+                        || (ra - rb).abs() > SURFACE_STEP_M
+                    {
+                        continue;
+                    }
+                    returns += 1;
+                    let gap = azimuth_gap_deg(a, b) / step;
+                    if gap > NEIGHBOUR_STEPS {
+                        lost += (gap.round() as usize).saturating_sub(1);
+                    }
+                }
+                if returns + lost == 0 {
+                    0.0
+                } else {
+                    lost as f64 / (returns + lost) as f64
+                }
+            })
+            .collect();
+        RayDrop { rate }
     }
 }
 
@@ -349,6 +409,30 @@ fn mad_sigma(v: &mut [f64]) -> f64 {
 mod tests {
     use super::*;
     use crate::synth::{synthetic_scan, SensorProfile};
+
+    /// The synthetic KITTI-like sensor drops 4 % of its firings: the estimate reads that ring
+    /// by ring from the holes in its surfaces.
+    #[test]
+    fn ray_drop_is_read_back_from_a_synthetic_scan_of_known_dropout() {
+        let profile = SensorProfile::builtin("semantickitti").unwrap();
+        assert_eq!(profile.dropout, 0.04);
+        let (points, _) = synthetic_scan(&profile, 0, 2).unwrap();
+        let sensor = crate::rings::estimate(&points).unwrap();
+        let drop = RayDrop::estimate(&points, &sensor);
+        let mut rates = drop.rate.clone();
+        let med = median(&mut rates).unwrap();
+        assert!((0.03..=0.05).contains(&med), "median drop rate {med}");
+        let within = drop
+            .rate
+            .iter()
+            .filter(|r| (0.02..=0.06).contains(*r))
+            .count();
+        assert!(
+            within >= 56,
+            "{within} of 64 rings near 4 %: {:?}",
+            drop.rate
+        );
+    }
 
     /// A synthetic scan whose returns read 0 with probability 0.2 whatever their level, on a
     /// 0.01 grid: the estimate reads 0.2 in every bin it can tell, and ratios about 1.

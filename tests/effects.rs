@@ -54,6 +54,20 @@ fn the_range_noise_of_a_real_scans_rings_is_the_sensors() {
         "the lasers differ: {}",
         spread(&noise[0])
     );
+    // Their rays drop on surfaces now and then, at about the same rate in both scans.
+    let drops: Vec<f64> = ["000000", "000001"]
+        .iter()
+        .map(|id| {
+            let p = lidar_ood::io::read_scan(&dir.join(format!("velodyne/{id}.bin"))).unwrap();
+            let sensor = lidar_ood::rings::estimate(&p).unwrap();
+            let mut r = lidar_ood::effects::RayDrop::estimate(&p, &sensor).rate;
+            r.sort_by(f64::total_cmp);
+            r[r.len() / 2]
+        })
+        .collect();
+    eprintln!("median ray drop per ring: {drops:?}");
+    assert!(drops.iter().all(|d| (0.001..0.1).contains(d)), "{drops:?}");
+    assert!((drops[0] / drops[1] - 1.0).abs() < 0.3, "{drops:?}");
 }
 
 fn audit(dataset: &Path, base: &Path) -> Value {
@@ -131,6 +145,8 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
     // level (still far from the real cars, which are darker: PROTOCOL.md §5b).
     let cue =
         |r: &Value, c: &str, k: &str| find(&r["objects"]["cues"], "cue", c)[k].as_f64().unwrap();
+    // ... and lose firings as the scan's rings do on their surfaces.
+    assert!(cue(&b, "return-rate", "inserted_median") < cue(&a, "return-rate", "inserted_median"));
     assert_eq!(cue(&a, "zero-share", "inserted_median"), 0.0);
     assert!(cue(&b, "zero-share", "inserted_median") > 0.0);
     assert!(

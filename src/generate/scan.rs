@@ -8,7 +8,7 @@ use std::sync::Arc;
 
 use rand_chacha::ChaCha8Rng;
 
-use crate::effects::{IntensityResponse, RangeNoise, ScanEffects, SensorEffects};
+use crate::effects::{IntensityResponse, RangeNoise, RayDrop, ScanEffects, SensorEffects};
 use crate::error::{Error, Result};
 use crate::io::{Label, Point};
 use crate::manifest::{ClassTable, PlacementRules, SamplingMode, SplitRules};
@@ -436,11 +436,56 @@ fn reproject_and_shade(
             let beams = layer.object_beams(k, scan.points, removed);
             let shaded = shade(ctx, &beams, placement, &scan.index.intensity, response, rng);
             match scan.effects {
-                Some(e) => add_range_noise(shaded, &beams, &e.range_noise, ctx.rules.radius_m, rng),
+                Some(e) => {
+                    let radius = ctx.rules.radius_m;
+                    let noisy = add_range_noise(shaded, &beams, &e.range_noise, radius, rng);
+                    drop_rays(noisy, &e.ray_drop, ctx.rules.min_visible_points, rng)
+                }
                 None => shaded,
             }
         })
         .collect()
+}
+
+/// Each object point lost with its ring's drop rate (`effects::RayDrop`), one draw per point
+/// in emission order; a drop that would leave the object fewer than `min_visible` points is
+/// not taken. The scan points behind a dropped point stay removed: the beam hit the object.
+fn drop_rays(
+    shaded: ShadedObject,
+    drop: &RayDrop,
+    min_visible: usize,
+    rng: &mut ChaCha8Rng,
+) -> ShadedObject {
+    use rand::Rng;
+    let n = shaded.points.len();
+    let (mut keep, mut kept) = (Vec::with_capacity(n), 0);
+    for (j, &ring) in shaded.rings.iter().enumerate() {
+        let lost = rng.random::<f64>() < drop.rate.get(ring as usize).copied().unwrap_or(0.0);
+        let k = !lost || kept + (n - j - 1) < min_visible;
+        kept += usize::from(k);
+        keep.push(k);
+    }
+    let pick = |v: &[u16]| -> Vec<u16> {
+        v.iter()
+            .zip(&keep)
+            .filter(|(_, &k)| k)
+            .map(|(x, _)| *x)
+            .collect()
+    };
+    ShadedObject {
+        points: (shaded.points.iter().zip(&keep))
+            .filter(|(_, &k)| k)
+            .map(|(p, _)| *p)
+            .collect(),
+        rings: pick(&shaded.rings),
+        replaces: shaded.replaces.as_ref().map(|r| {
+            r.iter()
+                .zip(&keep)
+                .filter(|(_, &k)| k)
+                .map(|(x, _)| *x)
+                .collect()
+        }),
+    }
 }
 
 /// An object's points on their beams (§4 emission), shaded (§5).
