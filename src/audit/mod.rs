@@ -304,24 +304,47 @@ pub fn audit_objects(
 /// `predictions`, each detector's scores are also written there as a method folder
 /// (`<predictions>/<detector>/sequences/<seq>/scores/<id>.bin`) that `lidar-ood score` reads.
 pub fn audit(ds: &Dataset, predictions: Option<&Path>) -> Result<AuditReport> {
-    let dets = detectors();
-    // Per scan, per detector and direction: the pools (appended in scan order afterwards).
-    let per_scan: Vec<Option<Vec<[PointPools; 2]>>> = ds
+    // One detector at a time, each a pass over the scans: the pools of every point of the
+    // dataset are held for one rule (both ways round) at once, not for eight, so the memory
+    // is what `score` needs for two methods.
+    let (mut scans_scored, mut chance_ap) = (0, 0.0);
+    let mut results = Vec::new();
+    for d in detectors() {
+        let (result, scored, chance) = audit_one(ds, &d, predictions)?;
+        (scans_scored, chance_ap) = (scored, chance);
+        results.push(result);
+    }
+    Ok(AuditReport {
+        dataset: ds.root.display().to_string(),
+        scans: ds.scans.len(),
+        scans_scored,
+        chance_ap,
+        detectors: results,
+        objects: None,
+    })
+}
+
+/// One detector over every scan, scored both ways round: its result, how many scans were
+/// scored, and the chance AP. With `predictions`, its scores are written there too.
+fn audit_one(
+    ds: &Dataset,
+    d: &Detector,
+    predictions: Option<&Path>,
+) -> Result<(DetectorResult, usize, f64)> {
+    let per_scan: Vec<Option<[PointPools; 2]>> = ds
         .scans
         .par_iter()
-        .map(|s| -> Result<Option<Vec<[PointPools; 2]>>> {
+        .map(|s| -> Result<Option<[PointPools; 2]>> {
             let (points, labels) = read_labeled_scan(&s.scan, &s.labels)?;
-            let scores: Vec<Vec<f32>> = dets.iter().map(|d| (d.score)(&points)).collect();
+            let sc = (d.score)(&points);
             if let Some(dir) = predictions {
-                for (d, sc) in dets.iter().zip(&scores) {
-                    let p = dir
-                        .join(d.name)
-                        .join("sequences")
-                        .join(&s.sequence)
-                        .join("scores")
-                        .join(format!("{}.bin", s.id));
-                    write_atomic_hashed(&p, |w| w.write_all(bytemuck::cast_slice(sc)))?;
-                }
+                let p = dir
+                    .join(d.name)
+                    .join("sequences")
+                    .join(&s.sequence)
+                    .join("scores")
+                    .join(format!("{}.bin", s.id));
+                write_atomic_hashed(&p, |w| w.write_all(bytemuck::cast_slice(&sc)))?;
             }
             let Some(bins) = evaluated_bins(
                 points.len(),
@@ -332,55 +355,31 @@ pub fn audit(ds: &Dataset, predictions: Option<&Path>) -> Result<AuditReport> {
             ) else {
                 return Ok(None);
             };
-            Ok(Some(
-                scores
-                    .iter()
-                    .map(|sc| {
-                        let neg: Vec<f32> = sc.iter().map(|v| -v).collect();
-                        let mut pools = [PointPools::new(), PointPools::new()];
-                        pools[0].add_labelled(&bins, &labels, ds.anomaly_label, sc);
-                        pools[1].add_labelled(&bins, &labels, ds.anomaly_label, &neg);
-                        pools
-                    })
-                    .collect(),
-            ))
+            let neg: Vec<f32> = sc.iter().map(|v| -v).collect();
+            let mut pools = [PointPools::new(), PointPools::new()];
+            pools[0].add_labelled(&bins, &labels, ds.anomaly_label, &sc);
+            pools[1].add_labelled(&bins, &labels, ds.anomaly_label, &neg);
+            Ok(Some(pools))
         })
         .collect::<Result<_>>()?;
     let scans_scored = per_scan.iter().flatten().count();
-    let mut pooled: Vec<[PointPools; 2]> = (0..dets.len())
-        .map(|_| [PointPools::new(), PointPools::new()])
-        .collect();
-    for scan in per_scan.into_iter().flatten() {
-        for (dst, src) in pooled.iter_mut().zip(scan) {
-            let [a, b] = src;
-            dst[0].append(a);
-            dst[1].append(b);
-        }
+    let [mut plus, mut minus] = [PointPools::new(), PointPools::new()];
+    for [a, b] in per_scan.into_iter().flatten() {
+        plus.append(a);
+        minus.append(b);
     }
-    let mut chance_ap = 0.0;
-    let detectors = (dets.iter().zip(pooled))
-        .map(|(d, [mut plus, mut minus])| {
-            let (p, _) = plus.metrics();
-            let (m, _) = minus.metrics();
-            let total = (p.positives + p.negatives).max(1) as f64;
-            chance_ap = 100.0 * p.positives as f64 / total;
-            let better_minus = m.auroc.unwrap_or(0.0) > p.auroc.unwrap_or(0.0);
-            DetectorResult {
-                name: d.name.into(),
-                rule: d.rule.into(),
-                direction: if better_minus { -1 } else { 1 },
-                metrics: if better_minus { m } else { p },
-            }
-        })
-        .collect();
-    Ok(AuditReport {
-        dataset: ds.root.display().to_string(),
-        scans: ds.scans.len(),
-        scans_scored,
-        chance_ap,
-        detectors,
-        objects: None,
-    })
+    let (p, _) = plus.metrics();
+    let (m, _) = minus.metrics();
+    let total = (p.positives + p.negatives).max(1) as f64;
+    let chance_ap = 100.0 * p.positives as f64 / total;
+    let better_minus = m.auroc.unwrap_or(0.0) > p.auroc.unwrap_or(0.0);
+    let result = DetectorResult {
+        name: d.name.into(),
+        rule: d.rule.into(),
+        direction: if better_minus { -1 } else { 1 },
+        metrics: if better_minus { m } else { p },
+    };
+    Ok((result, scans_scored, chance_ap))
 }
 
 impl std::fmt::Display for AuditReport {
