@@ -81,11 +81,13 @@ impl ScanEffects {
         sensor: &SensorEstimate,
         ground: impl Fn(u16) -> bool,
     ) -> Result<Self, String> {
-        let range_noise = RangeNoise::estimate(points, labels, sensor, ground)
+        // Every effect reads the rings along their turns: gathered once.
+        let members = ring_members(points, sensor);
+        let range_noise = RangeNoise::estimate_on(points, labels, sensor, &members, ground)
             .ok_or("too little allowed ground on any ring to read the sensor's range noise from")?;
-        let intensity = IntensityResponse::estimate(points, sensor)
+        let intensity = IntensityResponse::estimate_on(points, sensor, &members)
             .ok_or("too few returns with ring neighbours to read the intensity response from")?;
-        let ray_drop = RayDrop::estimate(points, sensor);
+        let ray_drop = RayDrop::estimate_on(points, sensor, &members);
         Ok(ScanEffects {
             range_noise,
             intensity,
@@ -112,12 +114,16 @@ pub struct RayDrop {
 
 impl RayDrop {
     pub fn estimate(points: &[Point], sensor: &SensorEstimate) -> Self {
+        Self::estimate_on(points, sensor, &ring_members(points, sensor))
+    }
+
+    /// [`RayDrop::estimate`] on the rings' points along their turns.
+    fn estimate_on(points: &[Point], sensor: &SensorEstimate, members: &[Vec<u32>]) -> Self {
         if sensor.source == RingSource::FiringOrder {
             return RayDrop {
                 rate: vec![0.0; sensor.rings.len()],
             };
         }
-        let members = ring_members(points, sensor);
         let rate = (members.iter().enumerate())
             .map(|(k, m)| {
                 let step = sensor.rings[k].azimuth_step_deg;
@@ -166,31 +172,29 @@ impl RangeNoise {
         sensor: &SensorEstimate,
         planar: impl Fn(u16) -> bool,
     ) -> Option<Self> {
+        Self::estimate_on(
+            points,
+            labels,
+            sensor,
+            &ring_members(points, sensor),
+            planar,
+        )
+    }
+
+    /// [`RangeNoise::estimate`] on the rings' points along their turns (`ring_members`).
+    fn estimate_on(
+        points: &[Point],
+        labels: &[Label],
+        sensor: &SensorEstimate,
+        members: &[Vec<u32>],
+        planar: impl Fn(u16) -> bool,
+    ) -> Option<Self> {
         let rings = sensor.rings.len();
-        let mut members: Vec<Vec<u32>> = vec![Vec::new(); rings];
-        for (i, &r) in sensor.ring_of.iter().enumerate() {
-            members[r as usize].push(i as u32);
-        }
-        let azimuth = |p: &Point| crate::math::atan2(p[1] as f64, p[0] as f64).to_degrees();
-        let range = |p: &Point| {
-            let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
-            (x * x + y * y + z * z).sqrt()
-        };
         let mut sigma = vec![f64::NAN; rings];
         let mut triples = vec![0; rings];
-        for (k, m) in members.iter_mut().enumerate() {
-            // A ring's returns along the turn: the stored order is it for every order but
-            // clustered elevations.
-            if sensor.source == RingSource::ElevationClusters {
-                m.sort_by(|&a, &b| {
-                    azimuth(&points[a as usize]).total_cmp(&azimuth(&points[b as usize]))
-                });
-            }
+        for (k, m) in members.iter().enumerate() {
             let step = sensor.rings[k].azimuth_step_deg;
-            let near = |a: &Point, b: &Point| {
-                let d = (azimuth(a) - azimuth(b)).abs();
-                d.min(360.0 - d) <= NEIGHBOUR_STEPS * step
-            };
+            let near = |a: &Point, b: &Point| azimuth_gap_deg(a, b) <= NEIGHBOUR_STEPS * step;
             let mut e = Vec::new();
             for w in m.windows(3) {
                 let [a, b, c] = [w[0], w[1], w[2]].map(|i| i as usize);
@@ -199,10 +203,10 @@ impl RangeNoise {
                     continue;
                 }
                 let (pa, pb, pc) = (&points[a], &points[b], &points[c]);
-                if range(pb) < MIN_RANGE_M || !near(pa, pb) || !near(pb, pc) {
+                if range_m(pb) < MIN_RANGE_M || !near(pa, pb) || !near(pb, pc) {
                     continue;
                 }
-                e.push(range(pb) - 0.5 * (range(pa) + range(pc)));
+                e.push(range_m(pb) - 0.5 * (range_m(pa) + range_m(pc)));
             }
             triples[k] = e.len();
             if e.len() >= MIN_TRIPLES {
@@ -253,7 +257,11 @@ pub struct IntensityResponse {
 impl IntensityResponse {
     /// Estimate from the scan's points with its rings; None with too few returns to tell.
     pub fn estimate(points: &[Point], sensor: &SensorEstimate) -> Option<Self> {
-        let rings = ring_members(points, sensor);
+        Self::estimate_on(points, sensor, &ring_members(points, sensor))
+    }
+
+    /// [`IntensityResponse::estimate`] on the rings' points along their turns.
+    fn estimate_on(points: &[Point], sensor: &SensorEstimate, rings: &[Vec<u32>]) -> Option<Self> {
         // (expected, range, value) of every return with an expectation.
         let mut seen: Vec<(f64, f64, f64)> = Vec::new();
         for (k, m) in rings.iter().enumerate() {

@@ -24,6 +24,20 @@ pub(crate) fn is_no_return(p: &Point) -> bool {
     x * x + y * y + z * z < 1e-4
 }
 
+/// Where a firing-order sweep's no-return slot `i` (of `period` slots a firing) would have
+/// been: the azimuth (radians) of the same laser's nearest return in the firings before or
+/// after it, up to 4 firings away.
+pub(crate) fn no_return_azimuth(points: &[Point], period: usize, i: usize) -> Option<f64> {
+    (1..=4).find_map(|k| {
+        [i.checked_sub(k * period), Some(i + k * period)]
+            .into_iter()
+            .flatten()
+            .filter(|&j| j < points.len())
+            .find(|&j| !is_no_return(&points[j]))
+            .map(|j| atan2(points[j][1] as f64, points[j][0] as f64))
+    })
+}
+
 /// The firing slots of a sweep: which are no-return slots, and where their beams point.
 pub struct FiringSlots {
     /// No-return slots, ascending, with the unit direction of their laser's beam (its θ) at
@@ -49,20 +63,10 @@ impl FiringSlots {
         if period == 0 || !points.len().is_multiple_of(period) {
             return None;
         }
-        let azimuth_near = |i: usize| {
-            (1..=4).find_map(|k| {
-                [i.checked_sub(k * period), Some(i + k * period)]
-                    .into_iter()
-                    .flatten()
-                    .filter(|&j| j < points.len())
-                    .find(|&j| !is_no_return(&points[j]))
-                    .map(|j| atan2(points[j][1] as f64, points[j][0] as f64))
-            })
-        };
         let no_returns = (0..points.len())
             .filter(|&i| is_no_return(&points[i]))
             .filter_map(|i| {
-                let az = azimuth_near(i)?;
+                let az = no_return_azimuth(points, period, i)?;
                 let theta = sensor.rings[sensor.ring_of[i] as usize]
                     .elevation_deg
                     .to_radians();

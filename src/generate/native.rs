@@ -19,7 +19,7 @@ use crate::rings::{RingSource, SensorEstimate, SweepMotion};
 
 use super::azimuth::{mark_buckets, rectangle_buckets, AZIMUTH_BUCKETS};
 use super::beams::{ObjectBeams, PlacedMesh};
-use super::firing::is_no_return;
+use super::firing::{is_no_return, no_return_azimuth};
 use super::index::ScanIndex;
 use super::order::StoredRings;
 use super::place::Pose;
@@ -312,15 +312,7 @@ impl NativeLayer {
     /// Where a firing-order scan's no-return point `i` would have been: the azimuth of the
     /// same laser's nearest return in the firings before or after (up to 4 firings away).
     fn no_return_azimuth(&self, i: usize, points: &[Point]) -> Option<f64> {
-        let period = self.firing_period?;
-        (1..=4).find_map(|k| {
-            [i.checked_sub(k * period), Some(i + k * period)]
-                .into_iter()
-                .flatten()
-                .filter(|&j| j < points.len())
-                .find(|&j| !is_no_return(&points[j]))
-                .map(|j| atan2(points[j][1] as f64, points[j][0] as f64))
-        })
+        no_return_azimuth(points, self.firing_period?, i)
     }
 
     /// Try to add a placed object: cast the rays of every cell that can reach it. On success it
