@@ -301,6 +301,30 @@ impl ClassTable {
     pub fn get(&self, name: &str) -> Option<&ObjectClass> {
         self.classes.iter().find(|c| c.name == name)
     }
+
+    /// The table with only the named classes drawn (in the table's order), e.g. to keep a
+    /// benchmark's evaluation classes out of training. ρ̄ stays the whole table's: a subset
+    /// selects what is drawn, it does not change how an object is shaded.
+    pub fn subset(&self, names: &[String]) -> std::result::Result<ClassTable, String> {
+        if names.is_empty() {
+            return Err("the class list is empty".into());
+        }
+        if let Some(unknown) = names.iter().find(|n| self.get(n).is_none()) {
+            let why = if self.excluded.contains(unknown) {
+                "it is excluded from insertion (PROTOCOL.md section 2)"
+            } else {
+                "it is not in the class table"
+            };
+            return Err(format!("class {unknown:?}: {why}"));
+        }
+        Ok(ClassTable {
+            classes: (self.classes.iter())
+                .filter(|c| names.contains(&c.name))
+                .cloned()
+                .collect(),
+            ..self.clone()
+        })
+    }
 }
 
 /// A loaded and validated manifest with everything it refers to.

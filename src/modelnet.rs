@@ -55,6 +55,51 @@ impl ModelIndex {
         })
     }
 
+    /// Index a list of mesh files (`.off`/`.obj`) for the classes of the table. A file's class
+    /// is the folder it lies in, as in the ModelNet tree (`<class>/{train,test}/*.off` or
+    /// `<class>/*.off`); files of classes not in the table are left out, as a folder scan
+    /// leaves their folders. The root is the folder above the first file's class folder, so the
+    /// list of a tree's files gives the same index (and model paths) as the tree itself.
+    pub fn from_files(files: &[PathBuf], classes: &ClassTable) -> Result<Self> {
+        let class_dir = |f: &Path| -> Result<PathBuf> {
+            if !f.is_file() {
+                return Err(Error::invalid(f, "mesh file does not exist"));
+            }
+            let ext = (f.extension().and_then(|e| e.to_str())).map(str::to_ascii_lowercase);
+            if !matches!(ext.as_deref(), Some("off") | Some("obj")) {
+                return Err(Error::invalid(f, "not a mesh file (.off or .obj)"));
+            }
+            let parent = f.parent().unwrap_or(Path::new(""));
+            let split = parent.file_name().and_then(|n| n.to_str());
+            Ok(match split {
+                Some("train" | "test") => parent.parent().unwrap_or(Path::new("")).to_path_buf(),
+                _ => parent.to_path_buf(),
+            })
+        };
+        let first = files
+            .first()
+            .ok_or_else(|| Error::usage("the list of mesh files is empty"))?;
+        let root = class_dir(first)?
+            .parent()
+            .unwrap_or(Path::new(""))
+            .to_path_buf();
+        let mut by_class: BTreeMap<String, Vec<PathBuf>> = (classes.classes.iter())
+            .map(|c| (c.name.clone(), Vec::new()))
+            .collect();
+        for f in files {
+            let dir = class_dir(f)?;
+            let class = dir.file_name().and_then(|n| n.to_str()).unwrap_or("");
+            if let Some(list) = by_class.get_mut(class) {
+                list.push(f.clone());
+            }
+        }
+        for list in by_class.values_mut() {
+            list.sort_by(|a, b| a.strip_prefix(&root).ok().cmp(&b.strip_prefix(&root).ok()));
+            list.dedup();
+        }
+        Ok(ModelIndex { root, by_class })
+    }
+
     pub fn missing_classes(&self) -> Vec<&str> {
         self.by_class
             .iter()

@@ -11,6 +11,7 @@ pub(crate) mod firing;
 pub mod folder;
 pub(crate) mod grid;
 pub(crate) mod index;
+pub mod inserter;
 pub(crate) mod label;
 pub(crate) mod layer;
 pub mod models;
@@ -45,6 +46,8 @@ use crate::io::{read_labeled_scan_into, write_atomic_hashed, Label, Point};
 use crate::layout::{list_scans, require_sequences, ScanRef};
 use crate::manifest::{hex, Manifest, SamplingMode};
 use crate::modelnet::ModelIndex;
+
+pub use inserter::{DrawKey, Inserter, InserterOptions, Insertion, MeshSource};
 
 use folder::{Finalization, RunFolder};
 use label::OutputScan;

@@ -17,6 +17,20 @@ pub fn scan_stream(seed: u64, dataset: &str, split: &str, sequence: &str, id: &s
     ChaCha8Rng::from_seed(h.finalize().into())
 }
 
+/// The stream of a caller's draw key (`Inserter::insert` with `DrawKey::Key`): ChaCha8 keyed by
+/// sha256(seed, dataset, split, key), in its own domain, so no key gives a scan's stream.
+pub fn key_stream(seed: u64, dataset: &str, split: &str, key: u64) -> ChaCha8Rng {
+    let mut h = Sha256::new();
+    h.update(b"lidar-ood/key/v1");
+    h.update(seed.to_le_bytes());
+    for part in [dataset, split] {
+        h.update((part.len() as u64).to_le_bytes());
+        h.update(part.as_bytes());
+    }
+    h.update(key.to_le_bytes());
+    ChaCha8Rng::from_seed(h.finalize().into())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -39,5 +53,10 @@ mod tests {
             let mut b = b;
             assert_ne!(a, b.random::<u64>());
         }
+        let k = |seed, split, key| key_stream(seed, "k", split, key).random::<u64>();
+        assert_eq!(k(1, "single", 7), k(1, "single", 7));
+        assert_ne!(k(1, "single", 7), k(1, "single", 8));
+        assert_ne!(k(1, "single", 7), k(2, "single", 7));
+        assert_ne!(k(1, "single", 7), k(1, "multi", 7));
     }
 }
