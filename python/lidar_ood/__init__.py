@@ -1,5 +1,6 @@
-"""lidar-ood from Python: STU-exact LiDAR anomaly metrics inside a training loop, and the
-toolkit (score, generate, verify, scan and label I/O) with the CLI's options as keywords.
+"""lidar-ood from Python: STU-exact LiDAR anomaly metrics inside a training loop, anomalies
+inserted into training scans (``Inserter``), and the toolkit (score, generate, verify, scan and
+label I/O) with the CLI's options as keywords.
 
 Every number comes from the same Rust library as the ``lidar-ood`` command line tool.
 """
@@ -11,6 +12,7 @@ from ._lidar_ood import read_labels, read_scan, write_labels
 
 __all__ = [
     "PointMetrics",
+    "Inserter",
     "score",
     "generate",
     "verify",
@@ -64,6 +66,88 @@ class PointMetrics:
         return self._inner.scans_scored
 
 
+class Inserter:
+    """The generator one scan at a time, for outlier exposure in a training data loader::
+
+        inserter = Inserter("semantickitti-ood", "multi", "/data/ModelNet40", classes=["chair", "lamp"])
+        out = inserter.insert(points, labels, rng=epoch * len(dataset) + index)
+        out["points"], out["labels"]   # (N', 4) float32, (N',) uint32
+
+    The manifest (a built-in name or a path) and the meshes are loaded once; ``insert`` runs
+    the stages of ``lidar-ood generate`` (sample, place, occlude, re-sample through the scan's
+    own beams, shade, label, order) on one scan, with the same rules and checks.
+
+    ``modelnet`` is a ModelNet40 folder or a list of mesh files (each in its class's folder).
+    ``seed`` defaults to the manifest's; ``sampling`` (``"range-image"``, ``"raycast"``,
+    ``"raycast-moving"``) to the manifest's mode (range-image for the built-ins);
+    ``sensor_effects`` is None or ``"scan"``; ``classes`` a subset of the manifest's classes to
+    draw (keep the evaluation classes out of training); ``anomalous_fraction`` replaces the
+    split's share of scans that receive objects (e.g. 1.0 when the loader decides itself).
+
+    Meshes are parsed on first draw and kept; ``preload()`` parses them all at once, so that
+    the workers of a ``fork`` data loader share them. Nothing starts a thread: an inserter
+    made before ``fork`` works in the children, and it pickles (by its arguments) for
+    ``spawn``.
+    """
+
+    def __init__(self, manifest, split, modelnet, seed=None, sampling=None, classes=None, sensor_effects=None, anomalous_fraction=None):
+        if not isinstance(modelnet, (str, bytes)) and not hasattr(modelnet, "__fspath__"):
+            modelnet = [str(f) for f in modelnet]
+        self._args = (manifest, split, modelnet, seed, sampling, classes, sensor_effects, anomalous_fraction)
+        self._inner = _lidar_ood.Inserter(*self._args)
+
+    def __reduce__(self):
+        return (Inserter, self._args)
+
+    def preload(self) -> int:
+        """Parse every mesh now (and build the ray structures in the raycast modes); returns
+        how many. Raises ValueError naming a malformed mesh file."""
+        return self._inner.preload()
+
+    def insert(self, points, labels, scan=None, rng=None, tag=None) -> dict:
+        """Insert anomalies into one scan: ``points`` (N, 4) float32 (x, y, z, intensity;
+        float64 is rounded to float32), ``labels`` (N,) uint32 raw SemanticKITTI labels.
+
+        Exactly one of ``scan`` and ``rng`` says which objects are drawn: ``scan="08/000123"``
+        is the draw ``lidar-ood generate`` makes for that scan with this seed (the output is
+        byte-identical to the file it writes), ``rng`` an integer key (e.g.
+        ``epoch * len(dataset) + index``): the same key gives the same insertion, in any
+        process. ``tag`` is SemanticPOSS's ``.tag`` file of the scan, where it has one.
+
+        Returns a dict: ``points`` (N', 4) float32 and ``labels`` (N',) uint32, the output scan
+        (the anomaly label and fresh instance ids on the object points); ``objects`` and
+        ``failures``, the ``insertions.jsonl`` records of this scan; ``removed``, the indices
+        of the base points the objects hide (int64). A scan may receive no object (the split's
+        anomalous fraction, or no placement that fits): then ``points`` is the input.
+
+        The input arrays are never changed. Bad input (shape, dtype, a non-finite value, a
+        label count mismatch, a scan whose rings cannot be estimated in a raycast mode)
+        raises ValueError naming the argument. The GIL is released during the work."""
+        pts, lab, objects, failures, removed = self._inner.insert(points, labels, scan, rng, tag)
+        return {
+            "points": pts,
+            "labels": lab,
+            "objects": _json.loads(objects),
+            "failures": _json.loads(failures),
+            "removed": removed,
+        }
+
+    @property
+    def seed(self) -> int:
+        """The run's seed."""
+        return self._inner.seed
+
+    @property
+    def sampling(self) -> str:
+        """The sampling mode."""
+        return self._inner.sampling
+
+    @property
+    def models(self) -> dict:
+        """Mesh files per class drawn from."""
+        return self._inner.models
+
+
 def score(dataset, predictions, **options) -> dict:
     """``lidar-ood score --json`` as a dict. ``predictions`` is one folder or a list of them;
     keyword options as on the command line: instances, protocol, anomaly_label, manifest,
@@ -76,7 +160,7 @@ def score(dataset, predictions, **options) -> dict:
 def generate(manifest, split, base, modelnet, out, **options) -> dict:
     """``lidar-ood generate --json`` as a dict (the run's summary). Keyword options as on the
     command line: seed, jobs, shard ("K/N"), limit, sequences (a list), force, sampling
-    ("range-image", "raycast" or "raycast-moving")."""
+    ("range-image", "raycast" or "raycast-moving"), sensor_effects ("none" or "scan")."""
     return _json.loads(_lidar_ood.generate_json(manifest, split, base, modelnet, out, **options))
 
 

@@ -15,6 +15,34 @@ class PointMetrics:
     @property
     def scans_scored(self) -> int: ...
 
+class Inserter:
+    def __init__(
+        self,
+        manifest: str,
+        split: str,
+        modelnet: Union[_Path, Sequence[_Path]],
+        seed: Optional[int] = ...,
+        sampling: Optional[str] = ...,
+        classes: Optional[Sequence[str]] = ...,
+        sensor_effects: Optional[str] = ...,
+        anomalous_fraction: Optional[float] = ...,
+    ) -> None: ...
+    def preload(self) -> int: ...
+    def insert(
+        self,
+        points: npt.NDArray[Any],
+        labels: npt.NDArray[Any],
+        scan: Optional[str] = ...,
+        rng: Optional[int] = ...,
+        tag: Optional[_Path] = ...,
+    ) -> Dict[str, Any]: ...
+    @property
+    def seed(self) -> int: ...
+    @property
+    def sampling(self) -> str: ...
+    @property
+    def models(self) -> Dict[str, int]: ...
+
 def score(
     dataset: _Path,
     predictions: Union[_Path, Sequence[_Path]],
@@ -43,6 +71,8 @@ def generate(
     limit: Optional[int] = ...,
     sequences: Optional[List[str]] = ...,
     force: bool = ...,
+    sampling: Optional[str] = ...,
+    sensor_effects: Optional[str] = ...,
 ) -> Dict[str, Any]: ...
 def verify(
     dataset: _Path,

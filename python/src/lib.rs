@@ -134,8 +134,8 @@ fn ranges(obj: &Bound<'_, PyAny>) -> PyResult<Vec<f32>> {
     }
 }
 
-/// The semantic ids (low 16 bits) of raw SemanticKITTI labels.
-fn semantics(obj: &Bound<'_, PyAny>) -> PyResult<Vec<u16>> {
+/// Raw SemanticKITTI label words as given: (N,) uint32, int32 or int64, widened to i64.
+fn raw_labels(obj: &Bound<'_, PyAny>) -> PyResult<Vec<i64>> {
     let a = as_array(obj, "labels")?;
     if a.ndim() != 1 {
         return Err(value_error(format!(
@@ -145,29 +145,33 @@ fn semantics(obj: &Bound<'_, PyAny>) -> PyResult<Vec<u16>> {
     }
     let py = obj.py();
     let d = a.dtype();
-    macro_rules! low16 {
+    macro_rules! widen {
         ($t:ty) => {{
             let r = a.downcast::<PyArray1<$t>>()?.readonly();
-            let v: Vec<u16> = r
-                .as_array()
-                .iter()
-                .map(|&l| (l as u32 & 0xFFFF) as u16)
-                .collect();
+            let v: Vec<i64> = r.as_array().iter().map(|&l| l as i64).collect();
             v
         }};
     }
     Ok(if d.is_equiv_to(&dtype::<u32>(py)) {
-        low16!(u32)
+        widen!(u32)
     } else if d.is_equiv_to(&dtype::<i32>(py)) {
-        low16!(i32)
+        widen!(i32)
     } else if d.is_equiv_to(&dtype::<i64>(py)) {
-        low16!(i64)
+        widen!(i64)
     } else {
         return Err(value_error(format!(
             "labels: dtype {} is not uint32, int32 or int64",
             dtype_name(&a)
         )));
     })
+}
+
+/// The semantic ids (low 16 bits) of raw SemanticKITTI labels, as STU's `labels & 0xFFFF`.
+fn semantics(obj: &Bound<'_, PyAny>) -> PyResult<Vec<u16>> {
+    Ok(raw_labels(obj)?
+        .into_iter()
+        .map(|l| (l as u32 & 0xFFFF) as u16)
+        .collect())
 }
 
 /// STU's point-level metrics, fed scan by scan: the exact numbers of `lidar-ood score`, with
@@ -301,7 +305,7 @@ fn score_json(
 /// `lidar-ood generate --json`, as JSON text.
 #[pyfunction]
 #[pyo3(signature = (manifest, split, base, modelnet, out, seed = None, jobs = None, shard = None,
-    limit = None, sequences = None, force = false, sampling = None))]
+    limit = None, sequences = None, force = false, sampling = None, sensor_effects = None))]
 #[allow(clippy::too_many_arguments)] // the CLI's options, as keyword arguments
 fn generate_json(
     py: Python<'_>,
@@ -317,6 +321,7 @@ fn generate_json(
     sequences: Option<Vec<String>>,
     force: bool,
     sampling: Option<String>,
+    sensor_effects: Option<String>,
 ) -> PyResult<String> {
     let m = lidar_ood::manifest::Manifest::load(manifest).map_err(py_err)?;
     let mut opts = lidar_ood::generate::Options::new(m, split, &base, &modelnet, &out);
@@ -332,6 +337,7 @@ fn generate_json(
                 .map_err(|e: String| value_error(format!("shard: {e}")))
         })
         .transpose()?;
+    opts.sensor_effects = parse_effects(sensor_effects.as_deref())?;
     opts.limit = limit;
     opts.sequences = sequences;
     opts.force = force;
@@ -394,9 +400,244 @@ fn write_labels(path: PathBuf, labels: PyReadonlyArray1<'_, u32>) -> PyResult<()
     lidar_ood::io::write_atomic_bytes(&path, &bytes).map_err(py_err)
 }
 
+/// Points as the generator reads them: (N, 4) float32 (float64 is rounded to float32, as a
+/// `.bin` stores it), every value finite.
+fn scan_points(obj: &Bound<'_, PyAny>) -> PyResult<Vec<[f32; 4]>> {
+    let a = as_array(obj, "points")?;
+    let shape = a.shape().to_vec();
+    if a.ndim() != 2 || shape[1] != 4 {
+        return Err(value_error(format!(
+            "points: expected shape (N, 4) (x, y, z, intensity), got {shape:?}"
+        )));
+    }
+    let py = obj.py();
+    let rows: Vec<[f32; 4]> = if a.dtype().is_equiv_to(&dtype::<f32>(py)) {
+        let r = a.downcast::<PyArray2<f32>>()?.readonly();
+        let v = r.as_array();
+        v.rows()
+            .into_iter()
+            .map(|p| [p[0], p[1], p[2], p[3]])
+            .collect()
+    } else if a.dtype().is_equiv_to(&dtype::<f64>(py)) {
+        let r = a.downcast::<PyArray2<f64>>()?.readonly();
+        let v = r.as_array();
+        v.rows()
+            .into_iter()
+            .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32, p[3] as f32])
+            .collect()
+    } else {
+        return Err(value_error(format!(
+            "points: dtype {} is not float32 or float64",
+            dtype_name(&a)
+        )));
+    };
+    if rows.is_empty() {
+        return Err(value_error("points: the scan has no point"));
+    }
+    if let Some(i) = rows.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
+        return Err(value_error(format!(
+            "points: row {i} has a non-finite value {:?}",
+            rows[i]
+        )));
+    }
+    Ok(rows)
+}
+
+/// Raw SemanticKITTI label words, (N,) uint32 (int32 and int64 when every value is one).
+fn label_words(obj: &Bound<'_, PyAny>) -> PyResult<Vec<lidar_ood::io::Label>> {
+    (raw_labels(obj)?.into_iter().enumerate())
+        .map(|(i, l)| {
+            u32::try_from(l).map(lidar_ood::io::Label).map_err(|_| {
+                value_error(format!(
+                    "labels: element {i} is {l}, not a uint32 label word"
+                ))
+            })
+        })
+        .collect()
+}
+
+/// `sensor_effects=`: None or "none" (the paper's), or "scan".
+fn parse_effects(s: Option<&str>) -> PyResult<lidar_ood::effects::SensorEffects> {
+    match s {
+        None | Some("none") => Ok(lidar_ood::effects::SensorEffects::None),
+        Some("scan") => Ok(lidar_ood::effects::SensorEffects::Scan),
+        Some(other) => Err(value_error(format!(
+            "sensor_effects: expected None, \"none\" or \"scan\", got {other:?}"
+        ))),
+    }
+}
+
+/// Where an inserter's meshes come from: a ModelNet tree, or a list of mesh files.
+fn mesh_source(obj: &Bound<'_, PyAny>) -> PyResult<lidar_ood::generate::MeshSource> {
+    use lidar_ood::generate::MeshSource;
+    if obj.is_instance_of::<pyo3::types::PyString>() || obj.hasattr("__fspath__")? {
+        return Ok(MeshSource::Tree(obj.extract()?));
+    }
+    let files: Vec<PathBuf> = obj
+        .extract()
+        .map_err(|_| value_error("modelnet: expected a ModelNet folder or a list of mesh files"))?;
+    Ok(MeshSource::Files(files))
+}
+
+/// The generator one scan at a time: see `lidar_ood.Inserter`.
+#[pyclass(module = "lidar_ood._lidar_ood", frozen)]
+struct Inserter {
+    inner: lidar_ood::generate::Inserter,
+}
+
+/// What `Inserter.insert` returns to the Python wrapper: points, labels, the object and
+/// failure records as JSON text, the removed indices.
+type InsertResult<'py> = (
+    Bound<'py, PyArray2<f32>>,
+    Bound<'py, PyArray1<u32>>,
+    String,
+    String,
+    Bound<'py, PyArray1<i64>>,
+);
+
+#[pymethods]
+impl Inserter {
+    #[new]
+    #[pyo3(signature = (manifest, split, modelnet, seed = None, sampling = None, classes = None,
+        sensor_effects = None, anomalous_fraction = None))]
+    #[allow(clippy::too_many_arguments)] // the generator's options, as keyword arguments
+    fn new(
+        py: Python<'_>,
+        manifest: &str,
+        split: &str,
+        modelnet: &Bound<'_, PyAny>,
+        seed: Option<u64>,
+        sampling: Option<String>,
+        classes: Option<Vec<String>>,
+        sensor_effects: Option<String>,
+        anomalous_fraction: Option<f64>,
+    ) -> PyResult<Self> {
+        use lidar_ood::generate::{InserterOptions, ObjectSampling};
+        let m = lidar_ood::manifest::Manifest::load(manifest).map_err(py_err)?;
+        let mode = match sampling {
+            Some(s) => s
+                .parse()
+                .map_err(|e: String| value_error(format!("sampling: {e}")))?,
+            None => m.file.sampling.mode,
+        };
+        let effects = parse_effects(sensor_effects.as_deref())?;
+        let meshes = mesh_source(modelnet)?;
+        let opts = InserterOptions {
+            seed,
+            sampling: Some(ObjectSampling { mode, effects }),
+            classes,
+            anomalous_fraction,
+        };
+        let inner = py
+            .allow_threads(|| lidar_ood::generate::Inserter::new(m, split, &meshes, opts))
+            .map_err(py_err)?;
+        Ok(Inserter { inner })
+    }
+
+    /// Parse every mesh now; returns how many.
+    fn preload(&self, py: Python<'_>) -> PyResult<usize> {
+        py.allow_threads(|| self.inner.preload()).map_err(py_err)
+    }
+
+    #[pyo3(signature = (points, labels, scan = None, rng = None, tag = None))]
+    fn insert<'py>(
+        &self,
+        py: Python<'py>,
+        points: &Bound<'py, PyAny>,
+        labels: &Bound<'py, PyAny>,
+        scan: Option<String>,
+        rng: Option<&Bound<'py, PyAny>>,
+        tag: Option<PathBuf>,
+    ) -> PyResult<InsertResult<'py>> {
+        use lidar_ood::generate::DrawKey;
+        let key_of = |k: &Bound<'py, PyAny>| -> PyResult<u64> {
+            k.extract::<u64>().map_err(|_| {
+                value_error(format!(
+                    "rng: expected an integer key in [0, 2**64), got {}",
+                    k.repr().map(|r| r.to_string()).unwrap_or_default()
+                ))
+            })
+        };
+        let key = match (&scan, rng) {
+            (Some(_), Some(_)) => {
+                return Err(value_error(
+                    "scan and rng exclude each other: scan draws generate's objects of that scan, rng the key's",
+                ))
+            }
+            (None, None) => {
+                return Err(value_error(
+                    "give scan=\"SEQUENCE/ID\" (the objects generate draws for that scan) or rng=an integer key (e.g. epoch * len(dataset) + index)",
+                ))
+            }
+            (None, Some(k)) => Some(key_of(k)?),
+            (Some(_), None) => None,
+        };
+        let p = scan_points(points)?;
+        let l = label_words(labels)?;
+        if l.len() != p.len() {
+            return Err(value_error(format!(
+                "labels: {} labels for {} points (one label per point)",
+                l.len(),
+                p.len()
+            )));
+        }
+        let draw = match (key, &scan) {
+            (Some(k), _) => DrawKey::Key(k),
+            (None, Some(s)) => {
+                let (sequence, id) = s
+                    .split_once('/')
+                    .filter(|(a, b)| !a.is_empty() && !b.is_empty() && !b.contains('/'))
+                    .ok_or_else(|| {
+                        value_error(format!(
+                            "scan: expected \"SEQUENCE/ID\" such as \"08/000123\", got {s:?}"
+                        ))
+                    })?;
+                DrawKey::Scan { sequence, id }
+            }
+            (None, None) => unreachable!("checked above"),
+        };
+        let inner = &self.inner;
+        let out = py
+            .allow_threads(|| inner.insert(&p, &l, draw, tag.as_deref()))
+            .map_err(|e| match e {
+                // What is wrong with the scan itself (its rings, its instance ids).
+                lidar_ood::Error::Usage(m) => value_error(format!("points: {m}")),
+                other => py_err(other),
+            })?;
+        let n = out.points.len();
+        let flat: Vec<f32> = out.points.iter().flatten().copied().collect();
+        Ok((
+            PyArray1::from_vec(py, flat).reshape([n, 4])?,
+            PyArray1::from_vec(py, out.labels.iter().map(|l| l.0).collect()),
+            serde_json::to_string(&out.objects).expect("serialises"),
+            serde_json::to_string(&out.failures).expect("serialises"),
+            PyArray1::from_vec(py, out.removed.iter().map(|&i| i as i64).collect()),
+        ))
+    }
+
+    #[getter]
+    fn seed(&self) -> u64 {
+        self.inner.seed()
+    }
+
+    #[getter]
+    fn sampling(&self) -> String {
+        self.inner.sampling().mode.as_str().to_string()
+    }
+
+    /// Model files per class, as the inserter draws them.
+    #[getter]
+    fn models(&self) -> std::collections::BTreeMap<String, usize> {
+        (self.inner.models().by_class.iter())
+            .map(|(c, files)| (c.clone(), files.len()))
+            .collect()
+    }
+}
+
 #[pymodule]
 fn _lidar_ood(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PointMetrics>()?;
+    m.add_class::<Inserter>()?;
     m.add_function(wrap_pyfunction!(score_json, m)?)?;
     m.add_function(wrap_pyfunction!(generate_json, m)?)?;
     m.add_function(wrap_pyfunction!(verify_json, m)?)?;

@@ -2,7 +2,6 @@
 on a generated dataset, and the toolkit functions."""
 
 import json
-import os
 import subprocess
 from pathlib import Path
 
@@ -11,16 +10,10 @@ import pytest
 from sklearn.metrics import auc, average_precision_score, roc_curve
 
 import lidar_ood
+from conftest import cli
 
 REPO = Path(__file__).resolve().parents[2]
 BINS = [(2.5, 10), (10, 20), (20, 30), (30, 40), (40, 50)]
-
-
-def cli():
-    """The lidar-ood binary (LIDAR_OOD_BIN, or the repository's release build)."""
-    p = Path(os.environ.get("LIDAR_OOD_BIN", REPO / "target" / "release" / "lidar-ood"))
-    assert p.exists(), f"lidar-ood binary not found at {p}: build it or set LIDAR_OOD_BIN"
-    return str(p)
 
 
 def stu_reference(scans, anomaly=2, protocol="stu"):
@@ -139,14 +132,6 @@ def test_bad_input_names_the_argument():
         m.update([[0, 0, 0]] * 10, s, lab)
     with pytest.raises(ValueError, match="protocol"):
         lidar_ood.PointMetrics(protocol="nope")
-
-
-@pytest.fixture(scope="module")
-def demo(tmp_path_factory):
-    """The CLI's demo: a synthetic base, both splits generated, baseline predictions."""
-    out = tmp_path_factory.mktemp("demo")
-    subprocess.run([cli(), "demo", "--out", str(out), "--scans", "12"], check=True, capture_output=True)
-    return out
 
 
 def test_point_metrics_equal_the_cli_on_a_generated_dataset(demo, tmp_path):
