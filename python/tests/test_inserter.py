@@ -206,3 +206,15 @@ def test_the_readme_training_loop_runs_as_written(demo, monkeypatch):
     assert points.shape[1] == 4 and len(points) == len(labels)
     assert np.array_equal(points, again)
     assert ((labels & 0xFFFF) == 2).any(), "p = 1: the sample has objects"
+
+
+def test_threads_share_an_inserter(keyed):
+    """The GIL is released during the work; threads calling one inserter get each key's draw."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    inserter, points, labels = keyed
+    keys = list(range(8))
+    serial = [inserter.insert(points, labels, rng=k)["points"].tobytes() for k in keys]
+    with ThreadPoolExecutor(4) as pool:
+        threaded = list(pool.map(lambda k: inserter.insert(points, labels, rng=k)["points"].tobytes(), keys))
+    assert threaded == serial
