@@ -5,31 +5,11 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use common::*;
 use lidar_ood::io::{read_labeled_scan, write_labels, write_scan};
 use serde_json::Value;
-
-/// A base of `n` scans cycling the two real SemanticKITTI scans (each copy its own id, so its
-/// own draws).
-fn real_base(real: &Path, root: &Path, n: usize) -> PathBuf {
-    let from = real.join("semantickitti/sequences/00");
-    let base = root.join("base");
-    for sub in ["velodyne", "labels"] {
-        std::fs::create_dir_all(base.join("sequences/00").join(sub)).unwrap();
-    }
-    for i in 0..n {
-        for (sub, ext) in [("velodyne", "bin"), ("labels", "label")] {
-            std::fs::copy(
-                from.join(sub).join(format!("{:06}.{ext}", i % 2)),
-                base.join(format!("sequences/00/{sub}/{i:06}.{ext}")),
-            )
-            .unwrap();
-        }
-    }
-    base
-}
 
 fn audit_json(dataset: &Path, extra: &[&str]) -> Value {
     let json = dataset.with_extension("audit.json");
@@ -86,7 +66,7 @@ fn plant_shortcuts(dataset: &Path) {
 fn no_trivial_rule_finds_the_objects_of_real_kitti_scans_by_value_or_order_but_planted_ones_do() {
     let Some(real) = real_data() else { return };
     let dir = tempfile::tempdir().unwrap();
-    let base = real_base(&real, dir.path(), 12);
+    let base = cycled_real_base(&real, dir.path(), 12);
     let manifest = real_class_manifest(dir.path(), 1.0);
     let modelnet = real.join("modelnet");
     for mode in ["range-image", "raycast", "raycast-moving"] {
@@ -205,7 +185,7 @@ fn instances_in(labels: &Path, classes: &[u16]) -> usize {
 fn audit_base_compares_each_inserted_object_with_the_real_cars_of_its_base_scans() {
     let Some(real) = real_data() else { return };
     let dir = tempfile::tempdir().unwrap();
-    let base = real_base(&real, dir.path(), 12);
+    let base = cycled_real_base(&real, dir.path(), 12);
     let manifest = real_class_manifest(dir.path(), 1.0);
     let out = dir.path().join("moving");
     let modelnet = real.join("modelnet");
@@ -280,6 +260,67 @@ fn audit_base_compares_each_inserted_object_with_the_real_cars_of_its_base_scans
         combined > 0.9,
         "the cues together tell them apart today: {combined}"
     );
+    // The trivial rules on the base scans, the real objects the positives: counted here from
+    // the files (thing points, labelled, 2.5-50 m out, STU's float32 range), every rule's.
+    let rules = &o["real_object_rules"];
+    let mut positives = 0u64;
+    for i in 0..12 {
+        let (p, l) = lidar_ood::io::read_labeled_scan(
+            &base.join(format!("sequences/00/velodyne/{i:06}.bin")),
+            &base.join(format!("sequences/00/labels/{i:06}.label")),
+        )
+        .unwrap();
+        let n = (p.iter().zip(&l))
+            .filter(|(q, l)| {
+                let r = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt();
+                things.contains(&l.semantic()) && (2.5..=50.0).contains(&r)
+            })
+            .count() as u64;
+        if n >= 5 {
+            positives += n;
+        }
+    }
+    let detectors = rules["detectors"].as_array().unwrap();
+    assert_eq!(
+        detectors.len(),
+        report["detectors"].as_array().unwrap().len()
+    );
+    for d in detectors {
+        assert_eq!(d["positives"].as_u64().unwrap(), positives, "{}", d["name"]);
+    }
+    // The same as `audit` of a plain folder (no dataset.json: the manifest's anomaly label)
+    // whose label files say so: the base with its thing points relabelled 2.
+    let plain = dir.path().join("things-as-anomalies/sequences/00");
+    for sub in ["velodyne", "labels"] {
+        std::fs::create_dir_all(plain.join(sub)).unwrap();
+    }
+    for i in 0..12 {
+        let b = base.join("sequences/00");
+        std::fs::copy(
+            b.join(format!("velodyne/{i:06}.bin")),
+            plain.join(format!("velodyne/{i:06}.bin")),
+        )
+        .unwrap();
+        let l = lidar_ood::io::read_labels(&b.join(format!("labels/{i:06}.label"))).unwrap();
+        let l: Vec<_> = (l.into_iter())
+            .map(|l| match things.contains(&l.semantic()) {
+                true => lidar_ood::io::Label::new(2, l.instance()),
+                false => l,
+            })
+            .collect();
+        let path = plain.join(format!("labels/{i:06}.label"));
+        std::fs::write(path, lidar_ood::io::label_bytes(&l)).unwrap();
+    }
+    let on_disk = audit_json(&dir.path().join("things-as-anomalies"), &[]);
+    assert_eq!(&on_disk["detectors"], &rules["detectors"]);
+    // Real cars are dark: many read exactly 0, which the zero rule finds in them and not in
+    // the objects (the paper's mode never writes a 0).
+    let real_rule = |name: &str| {
+        let d = detectors.iter().find(|d| d["name"] == name).unwrap();
+        num(d, "auroc")
+    };
+    assert!(real_rule("zero-intensity") > 60.0);
+    assert!(num(detector(&report, "zero-intensity"), "auroc") < 56.0);
     // The histograms: one PNG of the six cues.
     let decoder = png::Decoder::new(std::io::BufReader::new(
         std::fs::File::open(png.join("object-cues.png")).unwrap(),

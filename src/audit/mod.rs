@@ -23,7 +23,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::error::Result;
-use crate::io::{read_labeled_scan, write_atomic_hashed, Point};
+use crate::io::{read_labeled_scan, write_atomic_hashed, Label, Point};
 use crate::score::curve::PointMetrics;
 use crate::score::{evaluated_bins, stu_range, Dataset, PointPools, Protocol};
 
@@ -254,7 +254,20 @@ pub struct ObjectAudit {
     pub inserted_unmatched: usize,
     pub cues: Vec<compare::CueComparison>,
     pub combined: compare::Combined,
+    /// The trivial rules again, on the base scans with their real objects as the positives:
+    /// what each gets on objects that are real (a rule that finds those as well takes no
+    /// shortcut of the generator's).
+    pub real_object_rules: RealObjectRules,
     pub objects: Vec<objects::ObjectCues>,
+}
+
+/// The trivial rules on the base scans, the real objects as the positives.
+#[derive(Debug, Clone, Serialize)]
+pub struct RealObjectRules {
+    pub scans_scored: usize,
+    /// The real objects' share of the evaluated points (%).
+    pub chance_ap: f64,
+    pub detectors: Vec<DetectorResult>,
 }
 
 /// Compare the inserted objects of the generated dataset `dataset` with the real objects of
@@ -280,6 +293,7 @@ pub fn audit_objects(
         }
     };
     let all = objects::dataset_objects(dataset, base, &classes)?;
+    let real_object_rules = rules_on_real_objects(dataset, base, &classes)?;
     let weights = compare::range_weights(&all);
     let inserted = all.iter().filter(|o| o.inserted).count();
     let inserted_unmatched = (all.iter().zip(&weights))
@@ -295,7 +309,58 @@ pub fn audit_objects(
         inserted_unmatched,
         cues: compare::compare_cues(&all, &weights),
         combined: compare::combined(&all, &weights),
+        real_object_rules,
         objects: all,
+    })
+}
+
+/// Every trivial rule on the base scans of `dataset` (those `insertions.jsonl` lists), with
+/// the real objects of `classes` as the positives and any point already on the anomaly label
+/// left unlabelled.
+fn rules_on_real_objects(
+    dataset: &Path,
+    base: &Path,
+    classes: &[String],
+) -> Result<RealObjectRules> {
+    let ds = crate::dataset::DatasetJson::read(dataset)?;
+    let manifest = ds.manifest(dataset)?;
+    let real = objects::real_object_labels(&manifest.labels, classes)
+        .map_err(|m| crate::error::Error::usage(format!("--real-objects: {m}")))?;
+    let listed: std::collections::BTreeSet<String> = (crate::dataset::read_insertions(dataset)?)
+        .into_iter()
+        .map(|l| l.scan)
+        .collect();
+    let scans = crate::layout::list_scans(base, manifest.file.base.layout, None)?
+        .into_iter()
+        .filter(|s| listed.contains(&s.key()))
+        .collect();
+    let anomaly = ds.anomaly_label;
+    let on_base = Dataset {
+        root: base.to_path_buf(),
+        anomaly_label: anomaly,
+        scans,
+        labels: manifest.labels,
+    };
+    let relabel = |labels: &mut [Label]| {
+        for l in labels {
+            if real.contains(&l.semantic()) {
+                *l = Label::new(anomaly, l.instance());
+            } else if l.semantic() == anomaly {
+                *l = Label::new(0, l.instance());
+            }
+        }
+    };
+    let (mut scans_scored, mut chance_ap) = (0, 0.0);
+    let mut results = Vec::new();
+    for d in detectors() {
+        let (result, scored, chance) = audit_one_relabelled(&on_base, &d, None, relabel)?;
+        (scans_scored, chance_ap) = (scored, chance);
+        results.push(result);
+    }
+    Ok(RealObjectRules {
+        scans_scored,
+        chance_ap,
+        detectors: results,
     })
 }
 
@@ -331,11 +396,23 @@ fn audit_one(
     d: &Detector,
     predictions: Option<&Path>,
 ) -> Result<(DetectorResult, usize, f64)> {
+    audit_one_relabelled(ds, d, predictions, |_| {})
+}
+
+/// [`audit_one`] with each scan's labels rewritten by `relabel` first (which points are the
+/// positives).
+fn audit_one_relabelled(
+    ds: &Dataset,
+    d: &Detector,
+    predictions: Option<&Path>,
+    relabel: impl Fn(&mut [Label]) + Sync,
+) -> Result<(DetectorResult, usize, f64)> {
     let per_scan: Vec<Option<[PointPools; 2]>> = ds
         .scans
         .par_iter()
         .map(|s| -> Result<Option<[PointPools; 2]>> {
-            let (points, labels) = read_labeled_scan(&s.scan, &s.labels)?;
+            let (points, mut labels) = read_labeled_scan(&s.scan, &s.labels)?;
+            relabel(&mut labels);
             let sc = (d.score)(&points);
             if let Some(dir) = predictions {
                 let p = dir
@@ -389,16 +466,38 @@ impl std::fmt::Display for AuditReport {
             "audit of {}: {} scans ({} scored, STU protocol); chance AP {:.2} %",
             self.dataset, self.scans, self.scans_scored, self.chance_ap
         )?;
-        writeln!(
-            f,
-            "{:<24} {:>4} {:>7} {:>7} {:>7}  rule",
-            "trivial detector", "dir", "AUROC", "FPR@95", "AP"
-        )?;
-        let pct = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
-        for d in &self.detectors {
+        let real = self.objects.as_ref().map(|o| &o.real_object_rules);
+        if let Some(r) = real {
             writeln!(
                 f,
-                "{:<24} {:>4} {:>7} {:>7} {:>7}  {}",
+                "(real objects: the same rule on the base scans, their real objects the \
+                 positives; chance AP {:.2} %)",
+                r.chance_ap
+            )?;
+        }
+        writeln!(
+            f,
+            "{:<24} {:>4} {:>7} {:>7} {:>7}{}  rule",
+            "trivial detector",
+            "dir",
+            "AUROC",
+            "FPR@95",
+            "AP",
+            if real.is_some() {
+                "  real objects AUROC / AP"
+            } else {
+                ""
+            }
+        )?;
+        let pct = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
+        for (k, d) in self.detectors.iter().enumerate() {
+            let reference = real
+                .and_then(|r| r.detectors.get(k))
+                .map(|r| format!("  {:>13} / {:>6}", pct(r.metrics.auroc), pct(r.metrics.ap)))
+                .unwrap_or_default();
+            writeln!(
+                f,
+                "{:<24} {:>4} {:>7} {:>7} {:>7}{reference}  {}",
                 d.name,
                 if d.direction > 0 { "+" } else { "-" },
                 pct(d.metrics.auroc),

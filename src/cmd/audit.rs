@@ -36,7 +36,10 @@ pub struct Args {
 pub fn run(args: Args) -> lidar_ood::Result<()> {
     let report = args.jobs.run(|| {
         let m = args.manifest.load()?;
-        let ds = lidar_ood::score::Dataset::open(&args.dataset, None, m.labels)?;
+        // A folder without dataset.json takes its anomaly label from the manifest.
+        let generated = args.dataset.join(lidar_ood::dataset::DATASET_JSON).exists();
+        let label = (!generated).then_some(m.file.anomaly_label);
+        let ds = lidar_ood::score::Dataset::open(&args.dataset, label, m.labels)?;
         let mut report = lidar_ood::audit::audit(&ds, args.write_predictions.as_deref())?;
         if let Some(base) = &args.base {
             report.objects = Some(lidar_ood::audit::audit_objects(

@@ -164,6 +164,26 @@ pub fn generate_real(
     run_ok(&args)
 }
 
+/// A base of `n` scans cycling the two real SemanticKITTI scans (each copy its own id, so its
+/// own draws).
+pub fn cycled_real_base(real: &Path, root: &Path, n: usize) -> PathBuf {
+    let from = real.join("semantickitti/sequences/00");
+    let base = root.join("base");
+    for sub in ["velodyne", "labels"] {
+        std::fs::create_dir_all(base.join("sequences/00").join(sub)).unwrap();
+    }
+    for i in 0..n {
+        for (sub, ext) in [("velodyne", "bin"), ("labels", "label")] {
+            std::fs::copy(
+                from.join(sub).join(format!("{:06}.{ext}", i % 2)),
+                base.join(format!("sequences/00/{sub}/{i:06}.{ext}")),
+            )
+            .unwrap();
+        }
+    }
+    base
+}
+
 pub fn read_f32x4(p: &Path) -> Vec<[f32; 4]> {
     lidar_ood::io::read_scan(p).unwrap()
 }
