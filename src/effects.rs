@@ -19,6 +19,10 @@
 //!
 //! **Ray drop** (`RayDrop`): how often a ring's laser fires at a surface and gets nothing back,
 //! from the holes in the scan's own surfaces; object points are lost at that rate.
+//!
+//! **Firing-azimuth jitter** (`AzimuthJitter`): how far a ring's returns stray in azimuth from
+//! an even step, from the second differences of its azimuths; object points whose azimuths are
+//! a model's (the range image's even columns) are turned about the sensor's axis by as much.
 
 use crate::io::{Label, Point};
 use crate::rings::{median, RingSource, SensorEstimate};
@@ -70,6 +74,7 @@ pub struct ScanEffects {
     pub range_noise: RangeNoise,
     pub intensity: IntensityResponse,
     pub ray_drop: RayDrop,
+    pub azimuth_jitter: AzimuthJitter,
 }
 
 impl ScanEffects {
@@ -88,10 +93,12 @@ impl ScanEffects {
         let intensity = IntensityResponse::estimate_on(points, sensor, &members)
             .ok_or("too few returns with ring neighbours to read the intensity response from")?;
         let ray_drop = RayDrop::estimate_on(points, sensor, &members);
+        let azimuth_jitter = AzimuthJitter::estimate_on(points, sensor, &members);
         Ok(ScanEffects {
             range_noise,
             intensity,
             ray_drop,
+            azimuth_jitter,
         })
     }
 }
@@ -151,6 +158,77 @@ impl RayDrop {
             })
             .collect();
         RayDrop { rate }
+    }
+}
+
+/// How far each ring's returns stray in azimuth from an even step, degrees. Three consecutive
+/// returns of a ring, each gap within a quarter step of one step, give the second difference
+/// of their azimuths, e = (a_c − a_b) − (a_b − a_a); with independent offsets of deviation σ per
+/// return, var e = 6 σ², so σ = 1.4826 MAD(e) / √6. (The half steps of a ring, a tenth of the
+/// KITTI gaps, are left out: only whole steps are read.) A ring with fewer than `MIN_TRIPLES`
+/// triples takes the median σ of the rings that have them; a scan stored firing by firing has
+/// σ 0, its objects take the real firings' beams.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AzimuthJitter {
+    pub sigma_deg: Vec<f64>,
+    /// Triples each ring's σ was read from (0: it took the median).
+    pub triples: Vec<usize>,
+}
+
+impl AzimuthJitter {
+    pub fn estimate(points: &[Point], sensor: &SensorEstimate) -> Self {
+        Self::estimate_on(points, sensor, &ring_members(points, sensor))
+    }
+
+    /// [`AzimuthJitter::estimate`] on the rings' points along their turns.
+    fn estimate_on(points: &[Point], sensor: &SensorEstimate, members: &[Vec<u32>]) -> Self {
+        let n = sensor.rings.len();
+        if sensor.source == RingSource::FiringOrder {
+            return AzimuthJitter {
+                sigma_deg: vec![0.0; n],
+                triples: vec![0; n],
+            };
+        }
+        let az = |i: u32| {
+            let p = &points[i as usize];
+            crate::math::atan2(p[1] as f64, p[0] as f64).to_degrees()
+        };
+        // The signed gap from a to b along the turn, in (-180, 180].
+        let gap = |a: u32, b: u32| {
+            let d = az(b) - az(a);
+            d - 360.0 * (d / 360.0).round()
+        };
+        let mut read: Vec<(f64, usize)> = (members.iter().enumerate())
+            .map(|(k, m)| {
+                let step = sensor.rings[k].azimuth_step_deg;
+                let whole = |g: f64| (g.abs() / step - 1.0).abs() <= 0.25;
+                let mut e: Vec<f64> = (m.windows(3))
+                    .filter(|w| {
+                        w.iter()
+                            .all(|&i| range_m(&points[i as usize]) >= MIN_RANGE_M)
+                    })
+                    .filter_map(|w| {
+                        let (g1, g2) = (gap(w[0], w[1]), gap(w[1], w[2]));
+                        (whole(g1) && whole(g2) && g1.signum() == g2.signum()).then_some(g2 - g1)
+                    })
+                    .collect();
+                if e.len() < MIN_TRIPLES {
+                    return (f64::NAN, 0);
+                }
+                (mad_sigma(&mut e) / 6f64.sqrt(), e.len())
+            })
+            .collect();
+        let mut known: Vec<f64> = read.iter().map(|r| r.0).filter(|s| s.is_finite()).collect();
+        let fallback = median(&mut known).unwrap_or(0.0);
+        for r in &mut read {
+            if !r.0.is_finite() {
+                r.0 = fallback;
+            }
+        }
+        AzimuthJitter {
+            sigma_deg: read.iter().map(|r| r.0).collect(),
+            triples: read.iter().map(|r| r.1).collect(),
+        }
     }
 }
 
@@ -473,6 +551,41 @@ mod tests {
         let draws: Vec<f64> = (0..4000).map(|_| r.draw(0.3, 15.0, &mut rng)).collect();
         let zeros = draws.iter().filter(|&&v| v == 0.0).count() as f64 / draws.len() as f64;
         assert!((zeros - 0.2).abs() < 0.03, "{zeros}");
+    }
+
+    /// A synthetic scan whose returns are each turned about the axis by N(0, 0.004°): the
+    /// estimate reads 0.004° ring by ring (the synthetic sensor's own azimuths are even).
+    #[test]
+    fn azimuth_jitter_is_read_back_from_a_scan_of_known_jitter() {
+        use rand::SeedableRng;
+        let profile = SensorProfile::builtin("semantickitti").unwrap();
+        let (mut points, _) = synthetic_scan(&profile, 0, 1).unwrap();
+        let even = crate::rings::estimate(&points).unwrap();
+        let before = AzimuthJitter::estimate(&points, &even);
+        let truth = 0.004f64;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for p in &mut points {
+            let (s, c) = crate::math::sin_cos(crate::math::gaussian(&mut rng, truth).to_radians());
+            let (x, y) = (p[0] as f64, p[1] as f64);
+            p[0] = (x * c - y * s) as f32;
+            p[1] = (x * s + y * c) as f32;
+        }
+        let sensor = crate::rings::estimate(&points).unwrap();
+        let j = AzimuthJitter::estimate(&points, &sensor);
+        let read = j.triples.iter().filter(|&&t| t > 0).count();
+        assert!(read >= 56, "only {read} rings read");
+        for (k, s) in j.sigma_deg.iter().enumerate() {
+            let floor = before.sigma_deg[k];
+            assert!(
+                floor < 0.25 * truth,
+                "ring {k}: the even sensor reads {floor}"
+            );
+            assert!(
+                (0.8 * truth..=1.25 * truth).contains(s),
+                "ring {k}: σ {s}° from {} triples, truth {truth}°",
+                j.triples[k]
+            );
+        }
     }
 
     /// The synthetic KITTI-like sensor adds N(0, 0.015 m) to every range: the estimate finds

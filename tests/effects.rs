@@ -96,21 +96,7 @@ fn find<'a>(list: &'a Value, key: &str, name: &str) -> &'a Value {
 fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
     let Some(real) = real_data() else { return };
     let dir = tempfile::tempdir().unwrap();
-    // 12 scans cycling the two real ones, each its own draws.
-    let base = dir.path().join("base");
-    let from = real.join("semantickitti/sequences/00");
-    for sub in ["velodyne", "labels"] {
-        std::fs::create_dir_all(base.join("sequences/00").join(sub)).unwrap();
-    }
-    for i in 0..12 {
-        for (sub, ext) in [("velodyne", "bin"), ("labels", "label")] {
-            std::fs::copy(
-                from.join(sub).join(format!("{:06}.{ext}", i % 2)),
-                base.join(format!("sequences/00/{sub}/{i:06}.{ext}")),
-            )
-            .unwrap();
-        }
-    }
+    let base = cycled_real_base(&real, dir.path(), 12);
     let manifest = real_class_manifest(dir.path(), 1.0);
     let modelnet = real.join("modelnet");
     let generate = |out: &Path, effects: &str| {
@@ -187,4 +173,62 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
         "12",
     ]);
     assert!(v.contains("12 scans re-generated"), "{v}");
+}
+
+#[test]
+fn range_image_objects_stray_in_azimuth_as_the_scans_returns_do() {
+    let Some(real) = real_data() else { return };
+    // The real scans' firings stray from an even step by a few thousandths of a degree, ring
+    // by ring the same in both scans.
+    let dir = real.join("semantickitti/sequences/00");
+    let jitter: Vec<lidar_ood::effects::AzimuthJitter> = ["000000", "000001"]
+        .iter()
+        .map(|id| {
+            let p = lidar_ood::io::read_scan(&dir.join(format!("velodyne/{id}.bin"))).unwrap();
+            let sensor = lidar_ood::rings::estimate(&p).unwrap();
+            lidar_ood::effects::AzimuthJitter::estimate(&p, &sensor)
+        })
+        .collect();
+    let mut sigma = jitter[0].sigma_deg.clone();
+    sigma.sort_by(f64::total_cmp);
+    eprintln!(
+        "azimuth jitter σ (deg): min {:.4}, median {:.4}, max {:.4}",
+        sigma[0],
+        sigma[sigma.len() / 2],
+        sigma[sigma.len() - 1]
+    );
+    let mut both = 0;
+    for (k, (a, b)) in jitter[0]
+        .sigma_deg
+        .iter()
+        .zip(&jitter[1].sigma_deg)
+        .enumerate()
+    {
+        assert!((0.0005..0.02).contains(a), "ring {k}: {a}");
+        if jitter[0].triples[k] > 0 && jitter[1].triples[k] > 0 {
+            both += 1;
+            assert!((a / b - 1.0).abs() < 0.3, "ring {k}: {a} and {b}");
+        }
+    }
+    assert!(both >= 48, "only {both} rings read in both");
+    // The range image's even columns are a shortcut the azimuth-gap rule takes; with the
+    // scan's jitter it finds the objects no better than chance allows.
+    let tmp = tempfile::tempdir().unwrap();
+    let base = cycled_real_base(&real, tmp.path(), 12);
+    let manifest = real_class_manifest(tmp.path(), 1.0);
+    let modelnet = real.join("modelnet");
+    let gap_rule = |effects: &str| {
+        let out = tmp.path().join(effects);
+        let mut a = generate_cmd(s(&manifest), "multi", &base, &modelnet, &out);
+        a.extend(["--sequences", "00", "--sampling", "range-image"]);
+        a.extend(["--sensor-effects", effects]);
+        run_ok(&a);
+        let r = audit(&out, &base);
+        find(&r["detectors"], "name", "azimuth-gap-regularity").clone()
+    };
+    let (plain, jittered) = (gap_rule("none"), gap_rule("scan"));
+    eprintln!("azimuth-gap regularity: plain {plain}, scan {jittered}");
+    assert!(plain["ap"].as_f64().unwrap() > 10.0, "{plain}");
+    assert!(jittered["ap"].as_f64().unwrap() <= 2.0, "{jittered}");
+    assert!(jittered["auroc"].as_f64().unwrap() <= 60.0, "{jittered}");
 }

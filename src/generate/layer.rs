@@ -32,6 +32,13 @@ pub enum Layer<'w> {
 }
 
 impl Layer<'_> {
+    /// Whether the objects' points lie at a model's azimuths (the range image's even columns)
+    /// rather than along the scan's own firings (its native grid's real returns, its firing
+    /// slots).
+    pub fn emits_at_model_azimuths(&self) -> bool {
+        matches!(self, Layer::RangeImage { firing: None, .. })
+    }
+
     /// Commit a placed object if enough of it is visible (§3.4); its number, or why not.
     pub fn try_add(
         &mut self,

@@ -8,7 +8,9 @@ use std::sync::Arc;
 
 use rand_chacha::ChaCha8Rng;
 
-use crate::effects::{IntensityResponse, RangeNoise, RayDrop, ScanEffects, SensorEffects};
+use crate::effects::{
+    AzimuthJitter, IntensityResponse, RangeNoise, RayDrop, ScanEffects, SensorEffects,
+};
 use crate::error::{Error, Result};
 use crate::io::{Label, Point};
 use crate::manifest::{ClassTable, PlacementRules, SamplingMode, SplitRules};
@@ -438,13 +440,29 @@ fn reproject_and_shade(
             match scan.effects {
                 Some(e) => {
                     let radius = ctx.rules.radius_m;
-                    let noisy = add_range_noise(shaded, &beams, &e.range_noise, radius, rng);
+                    let mut noisy = add_range_noise(shaded, &beams, &e.range_noise, radius, rng);
+                    if layer.emits_at_model_azimuths() {
+                        jitter_azimuths(&mut noisy, &e.azimuth_jitter, rng);
+                    }
                     drop_rays(noisy, &e.ray_drop, ctx.rules.min_visible_points, rng)
                 }
                 None => shaded,
             }
         })
         .collect()
+}
+
+/// Each object point turned about the sensor's axis by N(0, σ of its ring) degrees
+/// (`effects::AzimuthJitter`), one draw per point in emission order: its range and elevation
+/// stay, its azimuth strays from the model's even step as the scan's own returns do.
+fn jitter_azimuths(shaded: &mut ShadedObject, jitter: &AzimuthJitter, rng: &mut ChaCha8Rng) {
+    for (p, &ring) in shaded.points.iter_mut().zip(&shaded.rings) {
+        let sigma = jitter.sigma_deg.get(ring as usize).copied().unwrap_or(0.0);
+        let (s, c) = crate::math::sin_cos(crate::math::gaussian(rng, sigma).to_radians());
+        let (x, y) = (p[0] as f64, p[1] as f64);
+        p[0] = (x * c - y * s) as f32;
+        p[1] = (x * s + y * c) as f32;
+    }
 }
 
 /// Each object point lost with its ring's drop rate (`effects::RayDrop`), one draw per point
