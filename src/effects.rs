@@ -86,14 +86,15 @@ impl ScanEffects {
         sensor: &SensorEstimate,
         ground: impl Fn(u16) -> bool,
     ) -> Result<Self, String> {
-        // Every effect reads the rings along their turns: gathered once.
-        let members = ring_members(points, sensor);
-        let range_noise = RangeNoise::estimate_on(points, labels, sensor, &members, ground)
+        // Every effect reads the rings along their turns: gathered once, with each point's
+        // azimuth.
+        let turns = Turns::of(points, sensor);
+        let range_noise = RangeNoise::estimate_on(points, labels, sensor, &turns, ground)
             .ok_or("too little allowed ground on any ring to read the sensor's range noise from")?;
-        let intensity = IntensityResponse::estimate_on(points, sensor, &members)
+        let intensity = IntensityResponse::estimate_on(points, sensor, &turns)
             .ok_or("too few returns with ring neighbours to read the intensity response from")?;
-        let ray_drop = RayDrop::estimate_on(points, sensor, &members);
-        let azimuth_jitter = AzimuthJitter::estimate_on(points, sensor, &members);
+        let ray_drop = RayDrop::estimate_on(points, sensor, &turns);
+        let azimuth_jitter = AzimuthJitter::estimate_on(points, sensor, &turns);
         Ok(ScanEffects {
             range_noise,
             intensity,
@@ -121,17 +122,17 @@ pub struct RayDrop {
 
 impl RayDrop {
     pub fn estimate(points: &[Point], sensor: &SensorEstimate) -> Self {
-        Self::estimate_on(points, sensor, &ring_members(points, sensor))
+        Self::estimate_on(points, sensor, &Turns::of(points, sensor))
     }
 
     /// [`RayDrop::estimate`] on the rings' points along their turns.
-    fn estimate_on(points: &[Point], sensor: &SensorEstimate, members: &[Vec<u32>]) -> Self {
+    fn estimate_on(points: &[Point], sensor: &SensorEstimate, turns: &Turns) -> Self {
         if sensor.source == RingSource::FiringOrder {
             return RayDrop {
                 rate: vec![0.0; sensor.rings.len()],
             };
         }
-        let rate = (members.iter().enumerate())
+        let rate = (turns.members.iter().enumerate())
             .map(|(k, m)| {
                 let step = sensor.rings[k].azimuth_step_deg;
                 let (mut returns, mut lost) = (0usize, 0usize);
@@ -145,7 +146,7 @@ impl RayDrop {
                         continue;
                     }
                     returns += 1;
-                    let gap = azimuth_gap_deg(a, b) / step;
+                    let gap = turns.gap_deg(w[0], w[1]) / step;
                     if gap > NEIGHBOUR_STEPS {
                         lost += (gap.round() as usize).saturating_sub(1);
                     }
@@ -177,11 +178,11 @@ pub struct AzimuthJitter {
 
 impl AzimuthJitter {
     pub fn estimate(points: &[Point], sensor: &SensorEstimate) -> Self {
-        Self::estimate_on(points, sensor, &ring_members(points, sensor))
+        Self::estimate_on(points, sensor, &Turns::of(points, sensor))
     }
 
     /// [`AzimuthJitter::estimate`] on the rings' points along their turns.
-    fn estimate_on(points: &[Point], sensor: &SensorEstimate, members: &[Vec<u32>]) -> Self {
+    fn estimate_on(points: &[Point], sensor: &SensorEstimate, turns: &Turns) -> Self {
         let n = sensor.rings.len();
         if sensor.source == RingSource::FiringOrder {
             return AzimuthJitter {
@@ -189,24 +190,26 @@ impl AzimuthJitter {
                 triples: vec![0; n],
             };
         }
-        let az = |i: u32| {
-            let p = &points[i as usize];
-            crate::math::atan2(p[1] as f64, p[0] as f64).to_degrees()
-        };
         // The signed gap from a to b along the turn, in (-180, 180].
-        let gap = |a: u32, b: u32| {
-            let d = az(b) - az(a);
+        let gap = |a: f64, b: f64| {
+            let d = b - a;
             d - 360.0 * (d / 360.0).round()
         };
-        let mut read: Vec<(f64, usize)> = (members.iter().enumerate())
+        let mut az: Vec<f64> = Vec::new();
+        let mut read: Vec<(f64, usize)> = (turns.members.iter().enumerate())
             .map(|(k, m)| {
                 let step = sensor.rings[k].azimuth_step_deg;
                 let whole = |g: f64| (g.abs() / step - 1.0).abs() <= 0.25;
-                let mut e: Vec<f64> = (m.windows(3))
-                    .filter(|w| {
-                        w.iter()
-                            .all(|&i| range_m(&points[i as usize]) >= MIN_RANGE_M)
-                    })
+                // The ring's azimuths along its turn (NaN: too near to be read).
+                az.clear();
+                az.extend(
+                    m.iter()
+                        .map(|&i| match range_m(&points[i as usize]) >= MIN_RANGE_M {
+                            true => turns.azimuth_deg[i as usize],
+                            false => f64::NAN,
+                        }),
+                );
+                let mut e: Vec<f64> = (az.windows(3))
                     .filter_map(|w| {
                         let (g1, g2) = (gap(w[0], w[1]), gap(w[1], w[2]));
                         (whole(g1) && whole(g2) && g1.signum() == g2.signum()).then_some(g2 - g1)
@@ -250,29 +253,24 @@ impl RangeNoise {
         sensor: &SensorEstimate,
         planar: impl Fn(u16) -> bool,
     ) -> Option<Self> {
-        Self::estimate_on(
-            points,
-            labels,
-            sensor,
-            &ring_members(points, sensor),
-            planar,
-        )
+        Self::estimate_on(points, labels, sensor, &Turns::of(points, sensor), planar)
     }
 
-    /// [`RangeNoise::estimate`] on the rings' points along their turns (`ring_members`).
+    /// [`RangeNoise::estimate`] on the rings' points along their turns (`Turns`).
     fn estimate_on(
         points: &[Point],
         labels: &[Label],
         sensor: &SensorEstimate,
-        members: &[Vec<u32>],
+        turns: &Turns,
         planar: impl Fn(u16) -> bool,
     ) -> Option<Self> {
         let rings = sensor.rings.len();
         let mut sigma = vec![f64::NAN; rings];
         let mut triples = vec![0; rings];
-        for (k, m) in members.iter().enumerate() {
+        for (k, m) in turns.members.iter().enumerate() {
             let step = sensor.rings[k].azimuth_step_deg;
-            let near = |a: &Point, b: &Point| azimuth_gap_deg(a, b) <= NEIGHBOUR_STEPS * step;
+            let near =
+                |a: usize, b: usize| turns.gap_deg(a as u32, b as u32) <= NEIGHBOUR_STEPS * step;
             let mut e = Vec::new();
             for w in m.windows(3) {
                 let [a, b, c] = [w[0], w[1], w[2]].map(|i| i as usize);
@@ -281,7 +279,7 @@ impl RangeNoise {
                     continue;
                 }
                 let (pa, pb, pc) = (&points[a], &points[b], &points[c]);
-                if range_m(pb) < MIN_RANGE_M || !near(pa, pb) || !near(pb, pc) {
+                if range_m(pb) < MIN_RANGE_M || !near(a, b) || !near(b, c) {
                     continue;
                 }
                 e.push(range_m(pb) - 0.5 * (range_m(pa) + range_m(pc)));
@@ -335,14 +333,14 @@ pub struct IntensityResponse {
 impl IntensityResponse {
     /// Estimate from the scan's points with its rings; None with too few returns to tell.
     pub fn estimate(points: &[Point], sensor: &SensorEstimate) -> Option<Self> {
-        Self::estimate_on(points, sensor, &ring_members(points, sensor))
+        Self::estimate_on(points, sensor, &Turns::of(points, sensor))
     }
 
     /// [`IntensityResponse::estimate`] on the rings' points along their turns.
-    fn estimate_on(points: &[Point], sensor: &SensorEstimate, rings: &[Vec<u32>]) -> Option<Self> {
+    fn estimate_on(points: &[Point], sensor: &SensorEstimate, turns: &Turns) -> Option<Self> {
         // (expected, range, value) of every return with an expectation.
         let mut seen: Vec<(f64, f64, f64)> = Vec::new();
-        for (k, m) in rings.iter().enumerate() {
+        for (k, m) in turns.members.iter().enumerate() {
             let step = sensor.rings[k].azimuth_step_deg;
             for t in 0..m.len() {
                 let p = &points[m[t] as usize];
@@ -359,7 +357,7 @@ impl IntensityResponse {
                             break;
                         }
                         let q = &points[m[u as usize] as usize];
-                        if azimuth_gap_deg(q, &points[m[last] as usize]) > NEIGHBOUR_STEPS * step {
+                        if turns.gap_deg(m[u as usize], m[last]) > NEIGHBOUR_STEPS * step {
                             break;
                         }
                         last = u as usize;
@@ -459,29 +457,39 @@ fn range_m(p: &Point) -> f64 {
     (x * x + y * y + z * z).sqrt()
 }
 
-fn azimuth_gap_deg(a: &Point, b: &Point) -> f64 {
-    let az = |p: &Point| crate::math::atan2(p[1] as f64, p[0] as f64).to_degrees();
-    let d = (az(a) - az(b)).abs();
-    d.min(360.0 - d)
+/// Each ring's points along its turn (the stored order, or azimuth order for rings found by
+/// clustering elevations), with every point's azimuth, computed once for all the estimators.
+struct Turns {
+    members: Vec<Vec<u32>>,
+    azimuth_deg: Vec<f64>,
 }
 
-/// Each ring's points along its turn: the stored order, or azimuth order for rings found by
-/// clustering elevations.
-fn ring_members(points: &[Point], sensor: &SensorEstimate) -> Vec<Vec<u32>> {
-    let mut members: Vec<Vec<u32>> = vec![Vec::new(); sensor.rings.len()];
-    for (i, &r) in sensor.ring_of.iter().enumerate() {
-        members[r as usize].push(i as u32);
-    }
-    if sensor.source == RingSource::ElevationClusters {
-        let az = |i: u32| {
-            let p = &points[i as usize];
-            crate::math::atan2(p[1] as f64, p[0] as f64)
-        };
-        for m in &mut members {
-            m.sort_by(|&a, &b| az(a).total_cmp(&az(b)));
+impl Turns {
+    fn of(points: &[Point], sensor: &SensorEstimate) -> Self {
+        let azimuth_deg: Vec<f64> = (points.iter())
+            .map(|p| crate::math::atan2(p[1] as f64, p[0] as f64).to_degrees())
+            .collect();
+        let mut members: Vec<Vec<u32>> = vec![Vec::new(); sensor.rings.len()];
+        for (i, &r) in sensor.ring_of.iter().enumerate() {
+            members[r as usize].push(i as u32);
+        }
+        if sensor.source == RingSource::ElevationClusters {
+            let az = |i: &u32| azimuth_deg[*i as usize];
+            for m in &mut members {
+                m.sort_by(|a, b| az(a).total_cmp(&az(b)));
+            }
+        }
+        Turns {
+            members,
+            azimuth_deg,
         }
     }
-    members
+
+    /// The azimuth between points a and b, degrees in [0, 180].
+    fn gap_deg(&self, a: u32, b: u32) -> f64 {
+        let d = (self.azimuth_deg[a as usize] - self.azimuth_deg[b as usize]).abs();
+        d.min(360.0 - d)
+    }
 }
 
 /// 1.4826 × the median absolute deviation from the median: σ for Gaussian values.
