@@ -326,6 +326,9 @@ pub struct IntensityResponse {
     pub level_edges: Vec<f64>,
     /// Per range bin (`RESPONSE_RANGES_M`), per level bin: the share of returns that read 0.
     pub zero_share: Vec<[f64; LEVELS]>,
+    /// Per range bin, per level bin: the returns each share was read from (a bin of fewer than
+    /// `MIN_BIN_RETURNS` took its range bin's share, from the range bin's total).
+    pub returns: Vec<[usize; LEVELS]>,
     /// Per range bin: sorted ratios of a non-zero return to its expected intensity.
     pub ratios: Vec<Vec<f64>>,
 }
@@ -421,6 +424,7 @@ impl IntensityResponse {
         Some(IntensityResponse {
             level_edges,
             zero_share,
+            returns: counts,
             ratios,
         })
     }
@@ -528,45 +532,55 @@ mod tests {
         );
     }
 
-    /// A synthetic scan whose returns read 0 with probability 0.2 whatever their level, on a
-    /// 0.01 grid: the estimate reads 0.2 in every bin it can tell, and ratios about 1.
+    /// The synthetic KITTI-like sensor's known imperfections (`manifests/synthetic-sensors.toml`).
+    fn imperfections(profile: &SensorProfile) -> crate::synth::Imperfections {
+        profile
+            .imperfections
+            .expect("the built-in KITTI-like sensor is imperfect")
+    }
+
+    /// The synthetic KITTI-like sensor reads 0 with probability 0.1 whatever the level, on a
+    /// 0.01 grid: the estimate reads 0.1 in every bin it can tell, and ratios about 1.
     #[test]
-    fn the_zero_share_is_read_back_from_a_scan_of_known_zeros() {
-        use rand::{Rng, SeedableRng};
+    fn the_zero_share_is_read_back_from_the_synthetic_sensor() {
+        use rand::SeedableRng;
         let profile = SensorProfile::builtin("semantickitti").unwrap();
-        let (mut points, _) = synthetic_scan(&profile, 0, 1).unwrap();
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        for p in &mut points {
-            let zero = rng.random::<f64>() < 0.2;
-            p[3] = if zero {
-                0.0
-            } else {
-                (p[3] * 100.0).round() / 100.0
-            };
-        }
+        let truth = imperfections(&profile).zero_share;
+        assert_eq!(truth, 0.1);
+        let (points, _) = synthetic_scan(&profile, 0, 1).unwrap();
         let sensor = crate::rings::estimate(&points).unwrap();
         let r = IntensityResponse::estimate(&points, &sensor).unwrap();
-        for (b, row) in r.zero_share.iter().enumerate() {
+        // Each share within 4 binomial deviations of the truth for the returns it was read
+        // from (its own, or its range bin's when it had too few).
+        for (b, (row, n)) in r.zero_share.iter().zip(&r.returns).enumerate() {
+            let total: usize = n.iter().sum();
             for (l, z) in row.iter().enumerate() {
-                assert!((z - 0.2).abs() < 0.04, "range bin {b}, level {l}: {z}");
+                let from = if n[l] >= MIN_BIN_RETURNS { n[l] } else { total };
+                let tolerance = 4.0 * (truth * (1.0 - truth) / from as f64).sqrt();
+                assert!(
+                    (z - truth).abs() <= tolerance,
+                    "range bin {b}, level {l}: {z} from {from} returns"
+                );
             }
         }
         for v in &r.ratios {
             let median = v[v.len() / 2];
             assert!((median - 1.0).abs() < 0.05, "median ratio {median}");
         }
-        // Drawn back: a fifth zeros, the rest about the expectation.
+        // Drawn back: a tenth zeros, the rest about the expectation.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let draws: Vec<f64> = (0..4000).map(|_| r.draw(0.3, 15.0, &mut rng)).collect();
         let zeros = draws.iter().filter(|&&v| v == 0.0).count() as f64 / draws.len() as f64;
-        assert!((zeros - 0.2).abs() < 0.03, "{zeros}");
+        assert!((zeros - truth).abs() < 0.03, "{zeros}");
     }
 
     /// A synthetic scan whose returns are each turned about the axis by N(0, 0.004°): the
-    /// estimate reads 0.004° ring by ring (the synthetic sensor's own azimuths are even).
+    /// estimate reads 0.004° ring by ring (the synthetic sensor fires on its even steps).
     #[test]
     fn azimuth_jitter_is_read_back_from_a_scan_of_known_jitter() {
         use rand::SeedableRng;
         let profile = SensorProfile::builtin("semantickitti").unwrap();
+        assert_eq!(imperfections(&profile).azimuth_jitter_deg, 0.0);
         let (mut points, _) = synthetic_scan(&profile, 0, 1).unwrap();
         let even = crate::rings::estimate(&points).unwrap();
         let before = AzimuthJitter::estimate(&points, &even);
@@ -597,7 +611,9 @@ mod tests {
     }
 
     /// The synthetic KITTI-like sensor adds N(0, 0.015 m) to every range: the estimate finds
-    /// it ring by ring on the scene's road and sidewalks (13.7-17.1 mm on scene 0).
+    /// it ring by ring on the scene's road and sidewalks, each ring within four standard errors
+    /// of a MAD estimate from its triples (efficiency 0.37: 1 / √(0.74 n)), and their median
+    /// within 10 %.
     #[test]
     fn range_noise_is_read_back_from_a_synthetic_scan_of_known_noise() {
         let profile = SensorProfile::builtin("semantickitti").unwrap();
@@ -615,10 +631,14 @@ mod tests {
             .collect();
         assert!(read.len() >= 48, "only {} rings read", read.len());
         for (k, (t, s)) in read.iter().enumerate() {
+            let tolerance = 4.0 / (0.74 * *t as f64).sqrt();
             assert!(
-                (0.8 * truth..=1.25 * truth).contains(s),
+                (s / truth - 1.0).abs() <= tolerance,
                 "ring {k}: σ {s} from {t} triples, truth {truth}"
             );
         }
+        let mut sigma: Vec<f64> = read.iter().map(|r| r.1).collect();
+        let median = median(&mut sigma).unwrap();
+        assert!((median / truth - 1.0).abs() < 0.1, "median σ {median}");
     }
 }

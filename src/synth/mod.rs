@@ -16,7 +16,7 @@ use crate::error::Result;
 use crate::io::{write_labels, write_scan, Label, Point};
 use crate::manifest::BaseLayout;
 
-pub use sensor::SensorProfile;
+pub use sensor::{Imperfections, SensorProfile};
 
 /// A random stream keyed by the SHA-256 of `parts`, in order: portable and independent of
 /// everything else drawn.

@@ -34,7 +34,23 @@ pub struct SensorProfile {
     /// nominal elevation).
     #[serde(default)]
     pub calibration: Option<CalibrationSpread>,
+    /// What the sensor writes imperfectly, with known parameters (absent: as the ray tracer
+    /// computes it): the truth `--sensor-effects scan`'s estimators are tested against.
+    #[serde(default)]
+    pub imperfections: Option<Imperfections>,
     pub labels: BTreeMap<String, u16>,
+}
+
+/// A synthetic sensor's known imperfections.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Imperfections {
+    /// Intensities are written on this grid (after `intensity_scale`): KITTI's 0.01.
+    pub intensity_step: f64,
+    /// A return reads exactly 0 with this probability.
+    pub zero_share: f64,
+    /// Each firing's azimuth strays from its even step by N(0, this) degrees.
+    pub azimuth_jitter_deg: f64,
 }
 
 /// How far this sensor's lasers sit from the ideal, as Velodyne's calibration files describe a
@@ -183,8 +199,11 @@ pub fn scan(
         let step = std::f64::consts::TAU / profile.azimuth_steps as f64;
         let offset = laser.azimuth_offset_deg.to_radians();
         let first = (-offset / step - 0.5).ceil() as i64;
+        let imperfect = profile.imperfections;
         for k in first..first + profile.azimuth_steps as i64 {
-            let turn = offset + (k as f64 + 0.5) * step;
+            // An imperfect sensor's firing strays from its step (drawn first, every firing).
+            let stray = imperfect.map_or(0.0, |p| gaussian(rng, p.azimuth_jitter_deg.to_radians()));
+            let turn = offset + (k as f64 + 0.5) * step + stray;
             // atan2's range, (-π, π]: the turn starts at 0 and wraps at the back.
             let az = turn
                 - std::f64::consts::TAU
@@ -201,6 +220,7 @@ pub fn scan(
             let drop = rng.random::<f64>() < profile.dropout;
             let n = gaussian(rng, profile.range_noise_m);
             let jitter: f64 = rng.random();
+            let reads_zero = imperfect.is_some_and(|p| rng.random::<f64>() < p.zero_share);
             let Some(hit) = hit else { continue };
             if drop {
                 continue;
@@ -221,11 +241,18 @@ pub fn scan(
                 * (0.9 + 0.2 * jitter)
                 * (1.0 - r / (2.0 * profile.max_range_m)))
                 .clamp(0.0, 0.99);
+            let written = match imperfect {
+                Some(_) if reads_zero => 0.0,
+                Some(p) => {
+                    (i * profile.intensity_scale / p.intensity_step).round() * p.intensity_step
+                }
+                None => i * profile.intensity_scale,
+            };
             points.push([
                 (o[0] + r * dir[0]) as f32,
                 (o[1] + r * dir[1]) as f32,
                 (o[2] + r * dir[2]) as f32,
-                (i * profile.intensity_scale) as f32,
+                written as f32,
             ]);
             labels.push(Label::new(profile.label_of(m), inst));
             cells.push((row * profile.azimuth_steps) as u32 + (k - first) as u32);
