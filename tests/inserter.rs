@@ -326,3 +326,57 @@ fn on_the_real_kitti_scans_a_scan_key_gives_generates_bytes() {
         assert!(assert_equals_generate(&ins, &base, &out) > 0, "{name}");
     }
 }
+
+/// SemanticPOSS's and nuScenes's layouts: the scans as `generate` lists them (POSS with its
+/// `.tag` grids, which the raycast mode reads), each inserted again with its tag.
+#[test]
+fn other_layouts_and_their_tags_give_generates_bytes() {
+    let dir = tempfile::tempdir().unwrap();
+    let modelnet = synthetic_modelnet(dir.path());
+    for (sensor, manifest, sequence) in [
+        ("semanticposs", "semanticposs-ood", "02"),
+        ("nuscenes", "nuscenes-ood", "0003"),
+    ] {
+        let base = dir.path().join(format!("{sensor}-base"));
+        write_synthetic_base(&base, sensor, 8);
+        let out = dir.path().join(sensor);
+        let mut args = generate_cmd(manifest, "multi", &base, &modelnet, &out);
+        args.extend([
+            "--sequences",
+            sequence,
+            "--sampling",
+            "raycast",
+            "--seed",
+            "3",
+        ]);
+        run_ok(&args);
+        let m = Manifest::load(manifest).unwrap();
+        let layout = m.file.base.layout;
+        let opts = InserterOptions {
+            seed: Some(3),
+            sampling: sampling(SamplingMode::Raycast, SensorEffects::None),
+            ..Default::default()
+        };
+        let ins = Inserter::new(m, "multi", &MeshSource::Tree(modelnet.clone()), opts).unwrap();
+        let lines = read_insertions(&out).unwrap();
+        let scans = lidar_ood::layout::list_scans(&base, layout, None).unwrap();
+        assert_eq!(scans.len(), lines.len());
+        let mut objects = 0;
+        for (s, line) in scans.iter().zip(&lines) {
+            assert_eq!(s.key(), line.scan);
+            assert_eq!(s.tag.is_some(), sensor == "semanticposs", "{sensor}");
+            let (points, labels) = read_labeled_scan(&s.scan, &s.labels).unwrap();
+            let key = DrawKey::Scan {
+                sequence: &s.sequence,
+                id: &s.id,
+            };
+            let got = ins.insert(&points, &labels, key, s.tag.as_deref()).unwrap();
+            let o = out.join("sequences").join(&s.sequence);
+            let want = std::fs::read(o.join(format!("velodyne/{}.bin", s.id))).unwrap();
+            assert!(scan_bytes(&got.points) == want, "{sensor} {}", s.key());
+            assert_eq!(got.objects, line.objects);
+            objects += got.objects.len();
+        }
+        assert!(objects > 0, "{sensor}: no object");
+    }
+}
