@@ -105,24 +105,31 @@ impl Sum {
     }
 }
 
+/// Most runs [`clf_curve`] merges (the range bins' positive and negative runs, 10, fit).
+pub const MAX_RUNS: usize = 16;
+
 /// (fps, tps, threshold) at every distinct threshold, descending: sklearn's `_binary_clf_curve`.
 /// `pos` and `neg` are lists of runs, each sorted descending (the range bins), merged on the fly
-/// so the pooled scores never need a second copy.
+/// so the pooled scores never need a second copy (at most [`MAX_RUNS`] runs in all).
 /// `emit` also gets how many keys of each run (the positive runs, then the negative ones) are
-/// at or above the threshold, so per-run curves come out of the same pass.
-pub fn clf_curve(pos: &[&[u32]], neg: &[&[u32]], mut emit: impl FnMut(u64, u64, u32, &[usize])) {
-    // Every run's head, cached: u32::MAX marks an exhausted run (it is the key of a NaN,
-    // and scores are finite).
-    let runs: Vec<(&[u32], bool)> = pos
-        .iter()
-        .map(|r| (*r, true))
-        .chain(neg.iter().map(|r| (*r, false)))
-        .collect();
+/// at or above the threshold, and which runs the threshold advanced (bit k: run k), so per-run
+/// curves come out of the same pass.
+pub fn clf_curve(
+    pos: &[&[u32]],
+    neg: &[&[u32]],
+    mut emit: impl FnMut(u64, u64, u32, &[usize], u32),
+) {
+    let runs: Vec<&[u32]> = pos.iter().chain(neg).copied().collect();
+    assert!(runs.len() <= MAX_RUNS, "at most {MAX_RUNS} runs");
+    let positives = pos.len();
     let mut at = vec![0usize; runs.len()];
-    let mut head: Vec<u32> = runs
-        .iter()
-        .map(|(r, _)| r.first().copied().unwrap_or(u32::MAX))
-        .collect();
+    // Every run's head in a fixed array: the minimum and the runs holding it come from a few
+    // vector instructions and no unpredictable branch. u32::MAX marks an exhausted (or absent)
+    // run (it is the key of a NaN, and scores are finite).
+    let mut head = [u32::MAX; MAX_RUNS];
+    for (h, r) in head.iter_mut().zip(&runs) {
+        *h = r.first().copied().unwrap_or(u32::MAX);
+    }
     let (mut tp, mut fp) = (0u64, 0u64);
     loop {
         // The largest score (smallest key) at the head of any run is the next threshold.
@@ -130,10 +137,15 @@ pub fn clf_curve(pos: &[&[u32]], neg: &[&[u32]], mut emit: impl FnMut(u64, u64, 
         if t == u32::MAX {
             break;
         }
-        for (k, (run, positive)) in runs.iter().enumerate() {
-            if head[k] != t {
-                continue;
-            }
+        let mut changed = 0u32;
+        for (k, &h) in head.iter().enumerate() {
+            changed |= u32::from(h == t) << k;
+        }
+        let mut bits = changed;
+        while bits != 0 {
+            let k = bits.trailing_zeros() as usize;
+            bits &= bits - 1;
+            let run = runs[k];
             let start = at[k];
             let mut i = start + 1;
             while i < run.len() && run[i] == t {
@@ -141,13 +153,13 @@ pub fn clf_curve(pos: &[&[u32]], neg: &[&[u32]], mut emit: impl FnMut(u64, u64, 
             }
             at[k] = i;
             head[k] = run.get(i).copied().unwrap_or(u32::MAX);
-            if *positive {
+            if k < positives {
                 tp += (i - start) as u64;
             } else {
                 fp += (i - start) as u64;
             }
         }
-        emit(fp, tp, t, &at);
+        emit(fp, tp, t, &at, changed);
     }
 }
 
@@ -200,11 +212,15 @@ pub fn point_metrics_by_run(
         fpr95: None,
     };
     let mut window: [Option<(u64, u64, u32)>; 2] = [None, None];
-    clf_curve(pos, neg, |fp, tp, t, at| {
+    clf_curve(pos, neg, |fp, tp, t, at, changed| {
         if tp > prev_tp {
             ap.add((tp - prev_tp) as f64 / np as f64 * (tp as f64 / (tp + fp) as f64));
             prev_tp = tp;
-            for k in 0..runs {
+            // Only the positive runs this threshold advanced add a term (in run order).
+            let mut bits = changed & ((1u32 << runs) - 1);
+            while bits != 0 {
+                let k = bits.trailing_zeros() as usize;
+                bits &= bits - 1;
                 let (rtp, rfp) = (at[k], at[runs + k]);
                 if rtp > run_prev_tp[k] {
                     let rnp = pos[k].len() as f64;
