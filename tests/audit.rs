@@ -11,15 +11,6 @@ use common::*;
 use lidar_ood::io::{read_labeled_scan, write_labels, write_scan};
 use serde_json::Value;
 
-fn audit_json(dataset: &Path, extra: &[&str]) -> Value {
-    let json = dataset.with_extension("audit.json");
-    let mut a = vec!["audit", "--dataset", s(dataset), "--json", s(&json)];
-    a.extend_from_slice(extra);
-    let out = run_ok(&a);
-    assert!(out.contains("intensity-rarity"), "{out}");
-    serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap()
-}
-
 fn detector<'a>(report: &'a Value, name: &str) -> &'a Value {
     report["detectors"]
         .as_array()

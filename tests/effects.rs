@@ -71,17 +71,7 @@ fn the_range_noise_of_a_real_scans_rings_is_the_sensors() {
 }
 
 fn audit(dataset: &Path, base: &Path) -> Value {
-    let json = dataset.with_extension("json");
-    run_ok(&[
-        "audit",
-        "--dataset",
-        s(dataset),
-        "--base",
-        s(base),
-        "--json",
-        s(&json),
-    ]);
-    serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap()
+    audit_json(dataset, &["--base", s(base)])
 }
 
 fn find<'a>(list: &'a Value, key: &str, name: &str) -> &'a Value {

@@ -101,31 +101,45 @@ impl Scores<'_> {
     }
 }
 
-/// The float32 range of each point, as the STU script computes it on float32 points.
-fn ranges(obj: &Bound<'_, PyAny>) -> PyResult<Vec<f32>> {
+/// Each row of a points array (N, 3) or (N, 4), float32 or float64 (rounded to float32 once),
+/// as x, y, z and the intensity (0 where there is none), mapped by `f`. `intensity`: whether
+/// the array must have the fourth column.
+fn point_rows<T>(
+    obj: &Bound<'_, PyAny>,
+    intensity: bool,
+    f: impl Fn([f32; 4]) -> T,
+) -> PyResult<Vec<T>> {
     let a = as_array(obj, "points")?;
     let shape = a.shape().to_vec();
-    if a.ndim() != 2 || !(shape[1] == 3 || shape[1] == 4) {
+    let columns_ok = a.ndim() == 2 && (shape[1] == 4 || (!intensity && shape[1] == 3));
+    if !columns_ok {
+        let want = if intensity {
+            "(N, 4) (x, y, z, intensity)"
+        } else {
+            "(N, 3) or (N, 4)"
+        };
         return Err(value_error(format!(
-            "points: expected shape (N, 3) or (N, 4), got {shape:?}"
+            "points: expected shape {want}, got {shape:?}"
         )));
     }
     let py = obj.py();
-    let range = |x: f32, y: f32, z: f32| (x * x + y * y + z * z).sqrt();
+    macro_rules! rows {
+        ($t:ty) => {{
+            let r = a.downcast::<PyArray2<$t>>()?.readonly();
+            let v = r.as_array();
+            v.rows()
+                .into_iter()
+                .map(|p| {
+                    let i = if p.len() > 3 { p[3] as f32 } else { 0.0 };
+                    f([p[0] as f32, p[1] as f32, p[2] as f32, i])
+                })
+                .collect()
+        }};
+    }
     if a.dtype().is_equiv_to(&dtype::<f32>(py)) {
-        let r = a.downcast::<PyArray2<f32>>()?.readonly();
-        let v = r.as_array();
-        Ok(v.rows()
-            .into_iter()
-            .map(|p| range(p[0], p[1], p[2]))
-            .collect())
+        Ok(rows!(f32))
     } else if a.dtype().is_equiv_to(&dtype::<f64>(py)) {
-        let r = a.downcast::<PyArray2<f64>>()?.readonly();
-        let v = r.as_array();
-        Ok(v.rows()
-            .into_iter()
-            .map(|p| range(p[0] as f32, p[1] as f32, p[2] as f32))
-            .collect())
+        Ok(rows!(f64))
     } else {
         Err(value_error(format!(
             "points: dtype {} is not float32 or float64",
@@ -134,8 +148,19 @@ fn ranges(obj: &Bound<'_, PyAny>) -> PyResult<Vec<f32>> {
     }
 }
 
-/// Raw SemanticKITTI label words as given: (N,) uint32, int32 or int64, widened to i64.
-fn raw_labels(obj: &Bound<'_, PyAny>) -> PyResult<Vec<i64>> {
+/// The float32 range of each point, as the STU script computes it on float32 points.
+fn ranges(obj: &Bound<'_, PyAny>) -> PyResult<Vec<f32>> {
+    point_rows(obj, false, |p| {
+        (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt()
+    })
+}
+
+/// Each raw SemanticKITTI label word of an (N,) uint32, int32 or int64 array, widened to i64
+/// and mapped by `f` (its index and value).
+fn map_labels<T>(
+    obj: &Bound<'_, PyAny>,
+    f: impl Fn(usize, i64) -> PyResult<T>,
+) -> PyResult<Vec<T>> {
     let a = as_array(obj, "labels")?;
     if a.ndim() != 1 {
         return Err(value_error(format!(
@@ -145,33 +170,30 @@ fn raw_labels(obj: &Bound<'_, PyAny>) -> PyResult<Vec<i64>> {
     }
     let py = obj.py();
     let d = a.dtype();
-    macro_rules! widen {
+    macro_rules! each {
         ($t:ty) => {{
             let r = a.downcast::<PyArray1<$t>>()?.readonly();
-            let v: Vec<i64> = r.as_array().iter().map(|&l| l as i64).collect();
-            v
+            let v = r.as_array();
+            v.iter().enumerate().map(|(i, &l)| f(i, l as i64)).collect()
         }};
     }
-    Ok(if d.is_equiv_to(&dtype::<u32>(py)) {
-        widen!(u32)
+    if d.is_equiv_to(&dtype::<u32>(py)) {
+        each!(u32)
     } else if d.is_equiv_to(&dtype::<i32>(py)) {
-        widen!(i32)
+        each!(i32)
     } else if d.is_equiv_to(&dtype::<i64>(py)) {
-        widen!(i64)
+        each!(i64)
     } else {
-        return Err(value_error(format!(
+        Err(value_error(format!(
             "labels: dtype {} is not uint32, int32 or int64",
             dtype_name(&a)
-        )));
-    })
+        )))
+    }
 }
 
 /// The semantic ids (low 16 bits) of raw SemanticKITTI labels, as STU's `labels & 0xFFFF`.
 fn semantics(obj: &Bound<'_, PyAny>) -> PyResult<Vec<u16>> {
-    Ok(raw_labels(obj)?
-        .into_iter()
-        .map(|l| (l as u32 & 0xFFFF) as u16)
-        .collect())
+    map_labels(obj, |_, l| Ok((l as u32 & 0xFFFF) as u16))
 }
 
 /// STU's point-level metrics, fed scan by scan: the exact numbers of `lidar-ood score`, with
@@ -403,38 +425,11 @@ fn write_labels(path: PathBuf, labels: PyReadonlyArray1<'_, u32>) -> PyResult<()
 /// Points as the generator reads them: (N, 4) float32 (float64 is rounded to float32, as a
 /// `.bin` stores it), every value finite.
 fn scan_points(obj: &Bound<'_, PyAny>) -> PyResult<Vec<[f32; 4]>> {
-    let a = as_array(obj, "points")?;
-    let shape = a.shape().to_vec();
-    if a.ndim() != 2 || shape[1] != 4 {
-        return Err(value_error(format!(
-            "points: expected shape (N, 4) (x, y, z, intensity), got {shape:?}"
-        )));
-    }
-    let py = obj.py();
-    let rows: Vec<[f32; 4]> = if a.dtype().is_equiv_to(&dtype::<f32>(py)) {
-        let r = a.downcast::<PyArray2<f32>>()?.readonly();
-        let v = r.as_array();
-        v.rows()
-            .into_iter()
-            .map(|p| [p[0], p[1], p[2], p[3]])
-            .collect()
-    } else if a.dtype().is_equiv_to(&dtype::<f64>(py)) {
-        let r = a.downcast::<PyArray2<f64>>()?.readonly();
-        let v = r.as_array();
-        v.rows()
-            .into_iter()
-            .map(|p| [p[0] as f32, p[1] as f32, p[2] as f32, p[3] as f32])
-            .collect()
-    } else {
-        return Err(value_error(format!(
-            "points: dtype {} is not float32 or float64",
-            dtype_name(&a)
-        )));
-    };
+    let rows = point_rows(obj, true, |p| p)?;
     if rows.is_empty() {
         return Err(value_error("points: the scan has no point"));
     }
-    if let Some(i) = rows.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
+    if let Some(i) = lidar_ood::io::first_non_finite(&rows) {
         return Err(value_error(format!(
             "points: row {i} has a non-finite value {:?}",
             rows[i]
@@ -445,15 +440,13 @@ fn scan_points(obj: &Bound<'_, PyAny>) -> PyResult<Vec<[f32; 4]>> {
 
 /// Raw SemanticKITTI label words, (N,) uint32 (int32 and int64 when every value is one).
 fn label_words(obj: &Bound<'_, PyAny>) -> PyResult<Vec<lidar_ood::io::Label>> {
-    (raw_labels(obj)?.into_iter().enumerate())
-        .map(|(i, l)| {
-            u32::try_from(l).map(lidar_ood::io::Label).map_err(|_| {
-                value_error(format!(
-                    "labels: element {i} is {l}, not a uint32 label word"
-                ))
-            })
+    map_labels(obj, |i, l| {
+        u32::try_from(l).map(lidar_ood::io::Label).map_err(|_| {
+            value_error(format!(
+                "labels: element {i} is {l}, not a uint32 label word"
+            ))
         })
-        .collect()
+    })
 }
 
 /// `sensor_effects=`: None or "none" (the paper's), or "scan".

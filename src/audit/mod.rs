@@ -350,17 +350,11 @@ fn rules_on_real_objects(
             }
         }
     };
-    let (mut scans_scored, mut chance_ap) = (0, 0.0);
-    let mut results = Vec::new();
-    for d in detectors() {
-        let (result, scored, chance) = audit_one_relabelled(&on_base, &d, None, relabel)?;
-        (scans_scored, chance_ap) = (scored, chance);
-        results.push(result);
-    }
+    let (detectors, scans_scored, chance_ap) = every_rule(&on_base, None, relabel)?;
     Ok(RealObjectRules {
         scans_scored,
         chance_ap,
-        detectors: results,
+        detectors,
     })
 }
 
@@ -369,39 +363,40 @@ fn rules_on_real_objects(
 /// `predictions`, each detector's scores are also written there as a method folder
 /// (`<predictions>/<detector>/sequences/<seq>/scores/<id>.bin`) that `lidar-ood score` reads.
 pub fn audit(ds: &Dataset, predictions: Option<&Path>) -> Result<AuditReport> {
-    // One detector at a time, each a pass over the scans: the pools of every point of the
-    // dataset are held for one rule (both ways round) at once, not for eight, so the memory
-    // is what `score` needs for two methods.
-    let (mut scans_scored, mut chance_ap) = (0, 0.0);
-    let mut results = Vec::new();
-    for d in detectors() {
-        let (result, scored, chance) = audit_one(ds, &d, predictions)?;
-        (scans_scored, chance_ap) = (scored, chance);
-        results.push(result);
-    }
+    let (detectors, scans_scored, chance_ap) = every_rule(ds, predictions, |_| {})?;
     Ok(AuditReport {
         dataset: ds.root.display().to_string(),
         scans: ds.scans.len(),
         scans_scored,
         chance_ap,
-        detectors: results,
+        detectors,
         objects: None,
     })
+}
+
+/// Every detector over `ds`, each scan's labels rewritten by `relabel` first (which points are
+/// the positives): the results, how many scans were scored, and the chance AP. One detector at
+/// a time, each a pass over the scans: the pools of every point of the dataset are held for
+/// one rule (both ways round) at once, not for eight, so the memory is what `score` needs for
+/// two methods.
+fn every_rule(
+    ds: &Dataset,
+    predictions: Option<&Path>,
+    relabel: impl Fn(&mut [Label]) + Sync,
+) -> Result<(Vec<DetectorResult>, usize, f64)> {
+    let (mut scans_scored, mut chance_ap) = (0, 0.0);
+    let mut results = Vec::new();
+    for d in detectors() {
+        let (result, scored, chance) = audit_one(ds, &d, predictions, &relabel)?;
+        (scans_scored, chance_ap) = (scored, chance);
+        results.push(result);
+    }
+    Ok((results, scans_scored, chance_ap))
 }
 
 /// One detector over every scan, scored both ways round: its result, how many scans were
 /// scored, and the chance AP. With `predictions`, its scores are written there too.
 fn audit_one(
-    ds: &Dataset,
-    d: &Detector,
-    predictions: Option<&Path>,
-) -> Result<(DetectorResult, usize, f64)> {
-    audit_one_relabelled(ds, d, predictions, |_| {})
-}
-
-/// [`audit_one`] with each scan's labels rewritten by `relabel` first (which points are the
-/// positives).
-fn audit_one_relabelled(
     ds: &Dataset,
     d: &Detector,
     predictions: Option<&Path>,

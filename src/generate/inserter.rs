@@ -19,7 +19,6 @@ use crate::modelnet::ModelIndex;
 use super::grid::AllowedSurfaces;
 use super::label::OutputScan;
 use super::models::MeshCache;
-use super::project::Projection;
 use super::scan::{generate_scan, Context, Workspace};
 use super::{rng, ObjectSampling};
 
@@ -78,7 +77,6 @@ pub struct Inserter {
     classes: ClassTable,
     surfaces: AllowedSurfaces,
     models: MeshCache,
-    projection: Projection,
     sampling: ObjectSampling,
     seed: u64,
 }
@@ -120,7 +118,6 @@ impl Inserter {
         });
         Ok(Inserter {
             surfaces: AllowedSurfaces::new(&rules.surfaces, &manifest.labels),
-            projection: Projection::new(&manifest.file.sensor),
             seed: opts.seed.unwrap_or(manifest.file.seed),
             models: MeshCache::new(index),
             split_name: split.to_string(),
@@ -189,35 +186,26 @@ impl Inserter {
         tag: Option<&Path>,
     ) -> Result<Insertion> {
         check_scan(points, labels)?;
-        let ctx = Context {
-            split: &self.split,
-            rules: &self.manifest.file.placement,
-            surfaces: &self.surfaces,
-            classes: &self.classes,
-            models: &self.models,
-            projection: self.projection,
-            sampling: self.sampling.mode,
-            sensor_effects: self.sampling.effects,
-            anomaly_label: self.manifest.file.anomaly_label,
-        };
+        let (m, s) = (&self.manifest, self.sampling);
+        let ctx = Context::of_run(
+            m,
+            &self.split,
+            &self.surfaces,
+            &self.classes,
+            &self.models,
+            s,
+        );
         let mut rng = self.stream(key);
         let g = WORKSPACE
             .with_borrow_mut(|ws| generate_scan(&ctx, points, labels, tag, ws, &mut rng))?;
         let out = OutputScan::new(points, labels, &g.removed, &g.object_points, &g.slots);
+        // The bytes `generate` writes, read back as the arrays they are.
         let mut bytes = Vec::with_capacity(out.len() * 16);
         out.write_points(&mut bytes).expect("writing to memory");
-        let points = bytes
-            .chunks_exact(16)
-            .map(|p| {
-                std::array::from_fn(|k| f32::from_le_bytes(p[4 * k..4 * k + 4].try_into().unwrap()))
-            })
-            .collect();
+        let points = bytemuck::pod_collect_to_vec(&bytes);
         bytes.clear();
         out.write_labels(&mut bytes).expect("writing to memory");
-        let labels = bytes
-            .chunks_exact(4)
-            .map(|l| Label(u32::from_le_bytes(l.try_into().unwrap())))
-            .collect();
+        let labels = bytemuck::pod_collect_to_vec(&bytes);
         Ok(Insertion {
             points,
             labels,
@@ -240,7 +228,7 @@ fn check_scan(points: &[Point], labels: &[Label]) -> Result<()> {
             points.len()
         )));
     }
-    if let Some(i) = points.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
+    if let Some(i) = crate::io::first_non_finite(points) {
         return Err(Error::usage(format!(
             "point {i} has a non-finite value {:?}",
             points[i]

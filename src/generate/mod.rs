@@ -52,7 +52,6 @@ pub use inserter::{DrawKey, Inserter, InserterOptions, Insertion, MeshSource};
 use folder::{Finalization, RunFolder};
 use label::OutputScan;
 use models::MeshCache;
-use project::Projection;
 use record::ScanRecord;
 use scan::{generate_scan, Context, Workspace};
 
@@ -313,17 +312,7 @@ fn with_run_context<T>(
     let models = MeshCache::new(index);
     let surfaces = grid::AllowedSurfaces::new(&rules.surfaces, &m.labels);
     f(&RunContext {
-        ctx: Context {
-            split: rules,
-            rules: &m.file.placement,
-            surfaces: &surfaces,
-            classes: &m.classes,
-            models: &models,
-            projection: Projection::new(&m.file.sensor),
-            sampling: sampling.mode,
-            sensor_effects: sampling.effects,
-            anomaly_label: m.file.anomaly_label,
-        },
+        ctx: Context::of_run(m, rules, &surfaces, &m.classes, &models, sampling),
         seed,
         dataset: &m.file.name,
         split,

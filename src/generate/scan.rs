@@ -13,7 +13,7 @@ use crate::effects::{
 };
 use crate::error::{Error, Result};
 use crate::io::{Label, Point};
-use crate::manifest::{ClassTable, PlacementRules, SamplingMode, SplitRules};
+use crate::manifest::{ClassTable, Manifest, PlacementRules, SamplingMode, SplitRules};
 use crate::math::hypot;
 use crate::rings;
 
@@ -33,6 +33,7 @@ use super::record::{FailureRecord, ObjectRecord, PoseRecord, Rejection};
 use super::sample::{draw_objects, ObjectDraw};
 use super::shade::{object_intensity, Material, ScanIntensity};
 use super::surface::SurfaceSample;
+use super::ObjectSampling;
 
 /// Everything a scan needs that is the same for the whole run.
 pub struct Context<'a> {
@@ -45,6 +46,31 @@ pub struct Context<'a> {
     pub sampling: SamplingMode,
     pub sensor_effects: SensorEffects,
     pub anomaly_label: u16,
+}
+
+impl<'a> Context<'a> {
+    /// The context of a run of manifest `m` with the split's `rules`, the classes drawn and
+    /// the meshes (the manifest gives placement, sensor and anomaly label).
+    pub fn of_run(
+        m: &'a Manifest,
+        split: &'a SplitRules,
+        surfaces: &'a AllowedSurfaces,
+        classes: &'a ClassTable,
+        models: &'a MeshCache,
+        sampling: ObjectSampling,
+    ) -> Self {
+        Context {
+            split,
+            rules: &m.file.placement,
+            surfaces,
+            classes,
+            models,
+            projection: Projection::new(&m.file.sensor),
+            sampling: sampling.mode,
+            sensor_effects: sampling.effects,
+            anomaly_label: m.file.anomaly_label,
+        }
+    }
 }
 
 /// What the protocol did to a scan; `label::OutputScan` turns it into the output files.
@@ -483,26 +509,16 @@ fn drop_rays(
         kept += usize::from(k);
         keep.push(k);
     }
-    let pick = |v: &[u16]| -> Vec<u16> {
-        v.iter()
-            .zip(&keep)
+    fn only_kept<T: Copy>(v: &[T], keep: &[bool]) -> Vec<T> {
+        (v.iter().zip(keep))
             .filter(|(_, &k)| k)
             .map(|(x, _)| *x)
             .collect()
-    };
+    }
     ShadedObject {
-        points: (shaded.points.iter().zip(&keep))
-            .filter(|(_, &k)| k)
-            .map(|(p, _)| *p)
-            .collect(),
-        rings: pick(&shaded.rings),
-        replaces: shaded.replaces.as_ref().map(|r| {
-            r.iter()
-                .zip(&keep)
-                .filter(|(_, &k)| k)
-                .map(|(x, _)| *x)
-                .collect()
-        }),
+        points: only_kept(&shaded.points, &keep),
+        rings: only_kept(&shaded.rings, &keep),
+        replaces: shaded.replaces.as_deref().map(|r| only_kept(r, &keep)),
     }
 }
 

@@ -8,7 +8,7 @@ pub use atomic::{
     TEMP_PREFIX, TEMP_SUFFIX,
 };
 pub use scan::{
-    label_bytes, read_f32_file_into, read_labeled_scan, read_labeled_scan_into, read_labels,
-    read_labels_for, read_nuscenes_sweep, read_scan, scan_bytes, write_labels, write_scan, Label,
-    Point, SweepPoint,
+    first_non_finite, label_bytes, read_f32_file_into, read_labeled_scan, read_labeled_scan_into,
+    read_labels, read_labels_for, read_nuscenes_sweep, read_scan, scan_bytes, write_labels,
+    write_scan, Label, Point, SweepPoint,
 };

@@ -10,6 +10,11 @@ use crate::io::atomic::write_atomic;
 
 /// One LiDAR return as stored in a SemanticKITTI scan: x, y, z (m), intensity.
 pub type Point = [f32; 4];
+
+/// The first point with a NaN or infinite value, if any (every reader and writer refuses it).
+pub fn first_non_finite<const N: usize>(points: &[[f32; N]]) -> Option<usize> {
+    points.iter().position(|p| !p.iter().all(|v| v.is_finite()))
+}
 /// One return of a raw nuScenes sweep: x, y, z, intensity, ring index.
 pub type SweepPoint = [f32; 5];
 
@@ -89,7 +94,7 @@ where
     if out.is_empty() {
         return Err(Error::invalid(path, format!("empty {what} file (0 bytes)")));
     }
-    if let Some(i) = out.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
+    if let Some(i) = first_non_finite(out) {
         return Err(Error::invalid(
             path,
             format!("point {i} has a non-finite value {:?}", out[i]),
@@ -191,7 +196,7 @@ pub fn label_bytes(labels: &[Label]) -> &[u8] {
 
 /// Write a scan atomically. Refuses non-finite coordinates (they would poison every reader).
 pub fn write_scan(path: &Path, points: &[Point]) -> Result<()> {
-    if let Some(i) = points.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
+    if let Some(i) = first_non_finite(points) {
         return Err(Error::invalid(
             path,
             format!(

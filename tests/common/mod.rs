@@ -184,6 +184,16 @@ pub fn cycled_real_base(real: &Path, root: &Path, n: usize) -> PathBuf {
     base
 }
 
+/// `lidar-ood audit --dataset DATASET --json ...` with `extra` arguments, its report parsed.
+pub fn audit_json(dataset: &Path, extra: &[&str]) -> serde_json::Value {
+    let json = dataset.with_extension("audit.json");
+    let mut a = vec!["audit", "--dataset", s(dataset), "--json", s(&json)];
+    a.extend_from_slice(extra);
+    let out = run_ok(&a);
+    assert!(out.contains("intensity-rarity"), "{out}");
+    serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap()
+}
+
 pub fn read_f32x4(p: &Path) -> Vec<[f32; 4]> {
     lidar_ood::io::read_scan(p).unwrap()
 }
