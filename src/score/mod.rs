@@ -19,7 +19,7 @@ use crate::layout::{list_scans, ScanRef};
 use crate::manifest::{BaseLayout, LabelTable};
 
 use cluster::{cluster, Clustering, ThresholdRule};
-use curve::{key, point_metrics_by_run, sort_keys, PointMetrics, Pool};
+use curve::{key, point_metrics_by_run, sort_keys_with, PointMetrics, Pool};
 use miou::{Confusion, SemanticMetrics};
 use object::{match_scan, object_metrics, ObjectCounts, ObjectMetrics};
 use predictions::{check_score_count, read_scores, read_scores_into, Method};
@@ -435,9 +435,14 @@ impl PointPools {
     pub fn metrics(&mut self) -> (PointMetrics, Vec<RangeBin>) {
         // Each bin's sort is independent: spread them over the threads. Then one pass over the
         // pooled thresholds gives the pooled metrics and every bin's AP.
-        self.bins.par_iter_mut().for_each(|pool| {
-            rayon::join(|| sort_keys(&mut pool.pos), || sort_keys(&mut pool.neg));
-        });
+        let mut pools: Vec<&mut Vec<u32>> = self
+            .bins
+            .iter_mut()
+            .flat_map(|b| [&mut b.pos, &mut b.neg])
+            .collect();
+        pools
+            .par_iter_mut()
+            .for_each_init(Vec::new, |scratch, pool| sort_keys_with(pool, scratch));
         let pos: Vec<&[u32]> = self.bins.iter().map(|b| b.pos.as_slice()).collect();
         let neg: Vec<&[u32]> = self.bins.iter().map(|b| b.neg.as_slice()).collect();
         let (pooled, bin_ap) = point_metrics_by_run(&pos, &neg, true);
@@ -460,20 +465,15 @@ impl PointPools {
 const NOT_EVALUATED: u8 = u8::MAX;
 
 /// The `RANGE_BINS` index of a range, or `NOT_EVALUATED` outside [2.5, 50] m (and for NaN).
+/// Counted rather than branched: neighbouring points of a scan fall in different bins.
 #[inline]
 fn range_bin(r: f32) -> u8 {
-    if !(MIN_RANGE_M..=MAX_RANGE_M).contains(&r) {
-        NOT_EVALUATED
-    } else if r < 10.0 {
-        0
-    } else if r < 20.0 {
-        1
-    } else if r < 30.0 {
-        2
-    } else if r < 40.0 {
-        3
+    let inside = (MIN_RANGE_M..=MAX_RANGE_M).contains(&r);
+    let bin = u8::from(r >= 10.0) + u8::from(r >= 20.0) + u8::from(r >= 30.0) + u8::from(r >= 40.0);
+    if inside {
+        bin
     } else {
-        4
+        NOT_EVALUATED
     }
 }
 
