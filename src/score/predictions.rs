@@ -235,7 +235,7 @@ fn parse_scores(path: &Path, points: usize, out: &mut Vec<f32>, bytes: &[u8]) ->
         let mut v = std::mem::take(out);
         v.clear();
         v.reserve(points);
-        for (no, line) in bytes.split(|&b| b == b'\n').enumerate() {
+        for (no, line) in Lines(Some(bytes)).enumerate() {
             let t = line.trim_ascii();
             if t.is_empty() {
                 continue;
@@ -271,6 +271,28 @@ fn parse_scores(path: &Path, points: usize, out: &mut Vec<f32>, bytes: &[u8]) ->
         v
     };
     check_count(path, out.len(), points)
+}
+
+/// The lines of a text file, as `split(|&b| b == b'\n')` gives them, found with memchr's
+/// vector search rather than a byte at a time.
+struct Lines<'a>(Option<&'a [u8]>);
+
+impl<'a> Iterator for Lines<'a> {
+    type Item = &'a [u8];
+
+    fn next(&mut self) -> Option<&'a [u8]> {
+        let rest = self.0?;
+        Some(match memchr::memchr(b'\n', rest) {
+            Some(i) => {
+                self.0 = Some(&rest[i + 1..]);
+                &rest[..i]
+            }
+            None => {
+                self.0 = None;
+                rest
+            }
+        })
+    }
 }
 
 fn check_count(path: &Path, scores: usize, points: usize) -> Result<()> {
