@@ -149,6 +149,33 @@ fn matches_scikit_learn_and_stu_to_1e9() {
 }
 
 #[test]
+fn the_report_is_the_same_bytes_at_any_thread_count() {
+    // Workers pool points as they take scans; a report must not show which worker took which.
+    let cases = golden("score_cases.json");
+    for (name, case) in cases.as_object().unwrap() {
+        let dir = tempfile::tempdir().unwrap();
+        let (ds, pred, inst) = build_case(dir.path(), case);
+        let report = |jobs: &str| {
+            let json = dir.path().join(format!("jobs-{jobs}.json"));
+            let mut args = score_args(&ds, &pred);
+            args.extend(["--jobs", jobs, "--json", s(&json)]);
+            if let Some(i) = &inst {
+                args.extend(["--instances", s(i)]);
+            }
+            run_ok(&args);
+            std::fs::read(&json).unwrap()
+        };
+        let one = report("1");
+        for jobs in ["2", "3"] {
+            assert!(
+                one == report(jobs),
+                "{name}: --jobs {jobs} differs from --jobs 1"
+            );
+        }
+    }
+}
+
+#[test]
 fn several_methods_give_one_row_each() {
     let cases = golden("score_cases.json");
     let dir = tempfile::tempdir().unwrap();

@@ -184,12 +184,38 @@ impl ScoreRequest {
     }
 }
 
-/// What one scan contributes to one method.
+/// What one scan contributes to one method, beside its points.
 struct Partial {
-    pools: PointPools,
     objects: Option<ObjectCounts>,
     confusion: Option<Confusion>,
     scored: bool,
+}
+
+/// A worker's share of the scans: its point pools, one per method, filled in place (a pool is
+/// a multiset: which worker pooled a point, in which order, changes nothing once it is
+/// sorted), and the other counts of each of its scans, by scan index.
+struct Share {
+    pools: Vec<PointPools>,
+    scans: Vec<(usize, Vec<Partial>)>,
+    buf: ScanBuffers,
+}
+
+impl Share {
+    fn new(methods: usize) -> Self {
+        Share {
+            pools: (0..methods).map(|_| PointPools::new()).collect(),
+            scans: Vec::new(),
+            buf: ScanBuffers::default(),
+        }
+    }
+
+    fn join(mut self, other: Share) -> Share {
+        for (mine, theirs) in self.pools.iter_mut().zip(other.pools) {
+            mine.append(theirs);
+        }
+        self.scans.extend(other.scans);
+        self
+    }
 }
 
 /// Score every method on the dataset in one streaming pass over the scans.
@@ -201,27 +227,43 @@ pub fn score(ds: &Dataset, methods: &[Method], protocol: Protocol) -> Result<Rep
         m.check_files(&ds.scans)?;
     }
     let n_learning = ds.labels.learning_classes.len();
-    let mut partials: Vec<Vec<Partial>> = ds
+    let share = ds
         .scans
         .par_iter()
-        .map_init(ScanBuffers::default, |buf, s| {
-            score_scan(ds, s, methods, protocol, n_learning, buf)
-        })
-        .collect::<Result<_>>()?;
+        .enumerate()
+        .try_fold(
+            || Share::new(methods.len()),
+            |mut share, (i, s)| {
+                let parts = score_scan(
+                    ds,
+                    s,
+                    methods,
+                    protocol,
+                    n_learning,
+                    &mut share.pools,
+                    &mut share.buf,
+                )?;
+                share.scans.push((i, parts));
+                Ok(share)
+            },
+        )
+        .try_reduce(|| Share::new(methods.len()), |a, b| Ok(a.join(b)))?;
+    let Share {
+        pools: method_pools,
+        mut scans,
+        ..
+    } = share;
+    // Object and confusion sums in scan order, independent of scheduling.
+    scans.sort_unstable_by_key(|(i, _)| *i);
 
     let mut results = Vec::new();
-    for (k, m) in methods.iter().enumerate() {
-        // Pool in scan order (object sums are then independent of scheduling), freeing each
-        // scan's share as it is moved over: the scores exist once, 4 bytes a point.
-        let mut pools = PointPools::new();
+    for (k, (m, mut pools)) in methods.iter().zip(method_pools).enumerate() {
         let mut objects = m.instances.as_ref().map(|_| ObjectCounts::default());
         let mut confusion = m.has_semantics.then(|| Confusion::new(n_learning));
         let mut scored = 0;
-        pools.reserve_for(partials.iter().map(|p| &p[k].pools));
-        for p in partials.iter_mut() {
-            let p = &mut p[k];
+        for (_, parts) in &scans {
+            let p = &parts[k];
             scored += p.scored as usize;
-            pools.append(std::mem::take(&mut p.pools));
             if let (Some(o), Some(po)) = (objects.as_mut(), &p.objects) {
                 o.merge(po);
             }
@@ -411,22 +453,16 @@ impl PointPools {
         }
     }
 
-    /// Room for the pools that will be appended, so the big vectors grow once.
-    fn reserve_for<'a>(&mut self, parts: impl Iterator<Item = &'a PointPools> + Clone) {
-        for (b, pool) in self.bins.iter_mut().enumerate() {
-            let (np, nn) = parts.clone().fold((0, 0), |(a, c), p| {
-                (a + p.bins[b].pos.len(), c + p.bins[b].neg.len())
-            });
-            pool.pos.reserve_exact(np);
-            pool.neg.reserve_exact(nn);
-        }
-    }
-
     /// Move another's points in after these (the order of appends is the pooling order).
     pub fn append(&mut self, other: PointPools) {
         for (dst, src) in self.bins.iter_mut().zip(other.bins) {
-            dst.pos.extend_from_slice(&src.pos);
-            dst.neg.extend_from_slice(&src.neg);
+            for (d, s) in [(&mut dst.pos, src.pos), (&mut dst.neg, src.neg)] {
+                if d.is_empty() {
+                    *d = s; // a move, not a copy
+                } else {
+                    d.extend_from_slice(&s);
+                }
+            }
         }
     }
 
@@ -497,6 +533,7 @@ fn score_scan(
     methods: &[Method],
     protocol: Protocol,
     n_learning: usize,
+    pools: &mut [PointPools],
     buf: &mut ScanBuffers,
 ) -> Result<Vec<Partial>> {
     read_labeled_scan_into(&s.scan, &s.labels, &mut buf.points, &mut buf.labels)?;
@@ -514,9 +551,8 @@ fn score_scan(
     let evaluated = |k: usize| bin[k] != NOT_EVALUATED;
 
     let mut out = Vec::with_capacity(methods.len());
-    for m in methods {
+    for (m, pools) in methods.iter().zip(pools.iter_mut()) {
         let path = m.score_path(s)?;
-        let mut pools = PointPools::new();
         if scored {
             read_scores_into(&path, points.len(), &mut buf.scores)?;
             pools.add_labelled(&bin, labels, ds.anomaly_label, &buf.scores);
@@ -552,7 +588,6 @@ fn score_scan(
             None
         };
         out.push(Partial {
-            pools,
             objects,
             confusion,
             scored,
