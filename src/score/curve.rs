@@ -1,6 +1,7 @@
 //! Point-level metrics exactly as scikit-learn computes them (`roc_curve` with its default
 //! `drop_intermediate=True`, `auc`, `average_precision_score`), on float32 scores as the STU
-//! script casts them. Positives and negatives are kept apart, so a point costs 4 bytes.
+//! script casts them. Positives and negatives are kept apart, so a point costs 4 bytes; the
+//! sort packs each key's low half with its side and range bin into another 4 bytes.
 
 use serde::Serialize;
 
@@ -46,50 +47,6 @@ pub struct PointMetrics {
     pub negatives: u64,
 }
 
-/// Sort keys ascending, i.e. scores descending. One counting pass on the top 16 bits scatters
-/// the keys into 65 536 buckets, each then sorted on its own while it is in cache: on pools of
-/// float scores this takes about two thirds of the time of radsort's four-pass LSD radix sort
-/// over the whole slice (BENCHMARKS.md), with the same scratch buffer. A pool whose scores fall
-/// into few buckets (quantised scores) just sorts those with radsort.
-pub fn sort_keys(v: &mut [u32]) {
-    sort_keys_with(v, &mut Vec::new());
-}
-
-/// [`sort_keys`] with a scratch buffer kept from call to call (its pages are touched once).
-pub fn sort_keys_with(v: &mut [u32], scratch: &mut Vec<u32>) {
-    const BUCKETS: usize = 1 << 16;
-    if v.len() < 4 * BUCKETS {
-        radsort::sort(v);
-        return;
-    }
-    let mut start = vec![0usize; BUCKETS + 1];
-    for &k in v.iter() {
-        start[(k >> 16) as usize + 1] += 1;
-    }
-    for b in 0..BUCKETS {
-        start[b + 1] += start[b];
-    }
-    let mut next = start.clone();
-    scratch.clear();
-    scratch.resize(v.len(), 0);
-    let scattered = &mut scratch[..];
-    for &k in v.iter() {
-        let b = (k >> 16) as usize;
-        scattered[next[b]] = k;
-        next[b] += 1;
-    }
-    for b in 0..BUCKETS {
-        let (lo, hi) = (start[b], start[b + 1]);
-        let bucket = &mut scattered[lo..hi];
-        if bucket.len() > 256 {
-            radsort::sort(bucket);
-        } else {
-            bucket.sort_unstable();
-        }
-        v[lo..hi].copy_from_slice(bucket);
-    }
-}
-
 /// Neumaier-compensated sum, so the result does not depend on how many terms there are.
 #[derive(Default)]
 struct Sum {
@@ -112,36 +69,37 @@ impl Sum {
     }
 }
 
-/// At most this many runs (the range bins' positive and negative runs, 10, fit).
-pub const MAX_RUNS: usize = 16;
+/// At most this many runs on each side (the five range bins fit): a key's run and side travel
+/// with it through the sort in 4 bits.
+pub const MAX_RUNS: usize = 8;
 
-/// Keys per run in one chunk of [`MergedRuns`] (a chunk of the ten range-bin runs stays in
-/// the second-level cache).
-const CHUNK: usize = 4096;
+/// Bit of a tag marking a positive; the low 3 bits are the run.
+const POSITIVE: u64 = 8;
+
+/// The top 16 bits of a key pick its bucket in the sort.
+const BUCKETS: usize = 1 << 16;
+
+/// Fewer keys than this are sorted whole rather than by bucket.
+const BUCKETED_FROM: usize = 4 * BUCKETS;
 
 /// AUROC, FPR@95 (first ROC point with TPR > 0.95), its threshold, and AP.
 pub fn point_metrics(pos: &[&[u32]], neg: &[&[u32]]) -> PointMetrics {
     point_metrics_by_run(pos, neg, false).0
 }
 
-/// [`point_metrics`] of the pooled runs (each sorted ascending, i.e. scores descending) and,
-/// with `per_run` (paired runs: `pos[k]` and `neg[k]` are one range bin), the AP of each pair,
-/// from the same pass over the thresholds. A pair's AP adds the same terms in the same order as
-/// [`point_metrics`] of the pair alone, so it is the same number to the bit.
+/// [`point_metrics`] of the pooled runs (in any order) and, with `per_run` (paired runs:
+/// `pos[k]` and `neg[k]` are one range bin), the AP of each pair, from the same pass over the
+/// thresholds. A pair's AP adds the same terms in the same order as [`point_metrics`] of the
+/// pair alone, so it is the same number to the bit.
 pub fn point_metrics_by_run(
     pos: &[&[u32]],
     neg: &[&[u32]],
     per_run: bool,
 ) -> (PointMetrics, Vec<Option<f64>>) {
-    point_metrics_in_chunks(pos, neg, per_run, CHUNK)
-}
-
-fn point_metrics_in_chunks(
-    pos: &[&[u32]],
-    neg: &[&[u32]],
-    per_run: bool,
-    chunk: usize,
-) -> (PointMetrics, Vec<Option<f64>>) {
+    assert!(
+        pos.len() <= MAX_RUNS && neg.len() <= MAX_RUNS,
+        "at most {MAX_RUNS} runs a side"
+    );
     let np = pos.iter().map(|r| r.len() as u64).sum::<u64>();
     let nn = neg.iter().map(|r| r.len() as u64).sum::<u64>();
     let mut m = PointMetrics {
@@ -161,72 +119,15 @@ fn point_metrics_in_chunks(
     if np == 0 {
         return (m, vec![None; runs]);
     }
-    // One pass over the distinct thresholds (sklearn's `_binary_clf_curve`), in constant
-    // memory: AP = Σ (R_k − R_{k−1}) P_k over all of them, and the ROC with sklearn's
-    // drop_intermediate, decided on a sliding window of three raw points. Between two
-    // positive scores only fps grow: those stretches of negatives, nearly every threshold of
-    // a real method, run in a loop of their own.
-    let mut ap = Sum::default();
-    let mut run_ap: Vec<Sum> = (0..runs).map(|_| Sum::default()).collect();
-    // Keys of run k at or above the threshold; a negative run's count is caught up only at
-    // the thresholds where its positive run adds a term.
-    let mut run_tp = vec![0usize; runs];
-    let mut run_fp = vec![0usize; runs];
-    let mut roc = Roc {
-        np,
-        nn,
-        auc: Sum::default(),
-        last: (0.0, 0.0),
-        fpr95: None,
-    };
-    let mut window = RocWindow::default();
-    let mut positives = MergedRuns::new(pos, chunk);
-    let mut negatives = MergedRuns::new(neg, chunk);
-    let (mut tp, mut fp) = (0u64, 0u64);
-    loop {
-        let next_positive = positives.rest().first().copied();
-        let bound = next_positive.map_or(u64::MAX, u64::from);
-        loop {
-            let rest = negatives.rest();
-            if rest.is_empty() {
-                break;
-            }
-            let mut i = 0;
-            while i < rest.len() && u64::from(rest[i]) < bound {
-                let (t, first) = (rest[i], i);
-                i += 1;
-                while i < rest.len() && rest[i] == t {
-                    i += 1;
-                }
-                fp += (i - first) as u64;
-                window.point((fp, tp, t), &mut roc);
-            }
-            let reached = i < rest.len();
-            negatives.next += i;
-            if reached {
-                break;
-            }
-        }
-        let Some(t) = next_positive else { break };
-        let advanced = positives.take_equal(t);
-        tp += advanced;
-        fp += negatives.take_equal(t);
-        ap.add(advanced as f64 / np as f64 * (tp as f64 / (tp + fp) as f64));
-        for k in 0..runs {
-            let (p, n) = (pos[k], neg[k]);
-            let before = run_tp[k];
-            let rtp = before + p[before..].iter().take_while(|&&x| x == t).count();
-            if rtp > before {
-                let rfp = run_fp[k] + n[run_fp[k]..].iter().take_while(|&&x| x <= t).count();
-                run_tp[k] = rtp;
-                run_fp[k] = rfp;
-                run_ap[k].add(
-                    (rtp - before) as f64 / p.len() as f64 * (rtp as f64 / (rtp + rfp) as f64),
-                );
-            }
-        }
-        window.point((fp, tp, t), &mut roc);
-    }
+    let mut walk = Walk::new(np, nn, &pos[..runs]);
+    for_each_sorted_chunk(pos, neg, |chunk| walk.chunk(chunk));
+    let Walk {
+        ap,
+        run_ap,
+        mut roc,
+        window,
+        ..
+    } = walk;
     m.ap = Some(100.0 * ap.value());
     let run_ap: Vec<Option<f64>> = (0..runs)
         .map(|k| (!pos[k].is_empty()).then(|| 100.0 * run_ap[k].value()))
@@ -241,6 +142,179 @@ fn point_metrics_in_chunks(
         m.threshold = Some(score_of(t) as f64);
     }
     (m, run_ap)
+}
+
+/// Every key of the runs, tagged with its side and run (`key << 4 | tag`), handed to `f` in
+/// ascending key order, a chunk at a time; equal keys are always in one chunk. Large pools go
+/// by bucket: one counting pass on the keys' top 16 bits, one scatter that packs each key's low
+/// 16 bits with its tag into 4 bytes, then each bucket sorted on those 16 bits while it is in
+/// cache and handed on at once (the pooled keys are written once, and never merged).
+fn for_each_sorted_chunk(pos: &[&[u32]], neg: &[&[u32]], mut f: impl FnMut(&[u64])) {
+    let runs: Vec<(&[u32], u64)> = (pos.iter().enumerate())
+        .map(|(k, r)| (*r, POSITIVE | k as u64))
+        .chain(neg.iter().enumerate().map(|(k, r)| (*r, k as u64)))
+        .collect();
+    let n: usize = runs.iter().map(|(r, _)| r.len()).sum();
+    if n < BUCKETED_FROM {
+        let mut all: Vec<u64> = Vec::with_capacity(n);
+        for (r, tag) in &runs {
+            all.extend(r.iter().map(|&k| (u64::from(k) << 4) | tag));
+        }
+        radsort::sort(&mut all);
+        f(&all);
+        return;
+    }
+    let mut start = vec![0usize; BUCKETS + 1];
+    for (r, _) in &runs {
+        for &k in r.iter() {
+            start[(k >> 16) as usize + 1] += 1;
+        }
+    }
+    for b in 0..BUCKETS {
+        start[b + 1] += start[b];
+    }
+    let mut next = start.clone();
+    let mut packed = vec![0u32; n];
+    for (r, tag) in &runs {
+        for &k in r.iter() {
+            let b = (k >> 16) as usize;
+            packed[next[b]] = ((k & 0xFFFF) << 4) | *tag as u32;
+            next[b] += 1;
+        }
+    }
+    let (mut tmp, mut chunk) = (Vec::new(), Vec::new());
+    for b in 0..BUCKETS {
+        let bucket = &mut packed[start[b]..start[b + 1]];
+        if bucket.is_empty() {
+            continue;
+        }
+        sort_packed(bucket, &mut tmp);
+        chunk.clear();
+        chunk.extend(bucket.iter().map(|&p| ((b as u64) << 20) | u64::from(p)));
+        f(&chunk);
+    }
+}
+
+/// A bucket's packed keys (low 16 key bits above a 4-bit tag) sorted on their key bits: two
+/// counting passes of 8 bits, through `tmp` and back.
+fn sort_packed(keys: &mut [u32], tmp: &mut Vec<u32>) {
+    if keys.len() <= 64 {
+        keys.sort_unstable(); // by key, then tag: the tag order within a key does not matter
+        return;
+    }
+    let mut count = [[0usize; 256]; 2];
+    for &p in keys.iter() {
+        count[0][((p >> 4) & 0xFF) as usize] += 1;
+        count[1][(p >> 12) as usize] += 1;
+    }
+    for c in count.iter_mut() {
+        let mut sum = 0;
+        for slot in c.iter_mut() {
+            let n = *slot;
+            *slot = sum;
+            sum += n;
+        }
+    }
+    tmp.clear();
+    tmp.resize(keys.len(), 0);
+    for &p in keys.iter() {
+        let slot = &mut count[0][((p >> 4) & 0xFF) as usize];
+        tmp[*slot] = p;
+        *slot += 1;
+    }
+    for &p in tmp.iter() {
+        let slot = &mut count[1][(p >> 12) as usize];
+        keys[*slot] = p;
+        *slot += 1;
+    }
+}
+
+/// The pass over the distinct thresholds (sklearn's `_binary_clf_curve`), in constant memory:
+/// AP = Σ (R_k − R_{k−1}) P_k over all of them, and the ROC with sklearn's drop_intermediate,
+/// decided on a sliding window of three raw points; each run's AP from its own counts.
+struct Walk {
+    np: u64,
+    tp: u64,
+    fp: u64,
+    /// Keys seen so far by tag (side and run).
+    seen: [u64; 16],
+    ap: Sum,
+    prev_tp: u64,
+    run_ap: Vec<Sum>,
+    run_prev_tp: Vec<u64>,
+    run_len: Vec<u64>,
+    roc: Roc,
+    window: RocWindow,
+}
+
+impl Walk {
+    fn new(np: u64, nn: u64, paired_pos: &[&[u32]]) -> Self {
+        let runs = paired_pos.len();
+        Walk {
+            np,
+            tp: 0,
+            fp: 0,
+            seen: [0; 16],
+            ap: Sum::default(),
+            prev_tp: 0,
+            run_ap: (0..runs).map(|_| Sum::default()).collect(),
+            run_prev_tp: vec![0; runs],
+            run_len: paired_pos.iter().map(|r| r.len() as u64).collect(),
+            roc: Roc {
+                np,
+                nn,
+                auc: Sum::default(),
+                last: (0.0, 0.0),
+                fpr95: None,
+            },
+            window: RocWindow::default(),
+        }
+    }
+
+    /// Tagged keys in ascending order, all of each key among them.
+    fn chunk(&mut self, keys: &[u64]) {
+        let mut i = 0;
+        while i < keys.len() {
+            let key = keys[i] >> 4;
+            let tp_before = self.tp;
+            loop {
+                let tag = keys[i] & 15;
+                self.seen[tag as usize] += 1;
+                let positive = tag >> 3;
+                self.tp += positive;
+                self.fp += 1 - positive;
+                i += 1;
+                if i == keys.len() || keys[i] >> 4 != key {
+                    break;
+                }
+            }
+            if self.tp > tp_before {
+                self.positives_at_threshold();
+            }
+            self.window
+                .point((self.fp, self.tp, key as u32), &mut self.roc);
+        }
+    }
+
+    /// The AP terms of a threshold that added positives: the pooled one, and each run's whose
+    /// positives it advanced (in run order).
+    fn positives_at_threshold(&mut self) {
+        let (tp, fp) = (self.tp, self.fp);
+        self.ap
+            .add((tp - self.prev_tp) as f64 / self.np as f64 * (tp as f64 / (tp + fp) as f64));
+        self.prev_tp = tp;
+        for k in 0..self.run_ap.len() {
+            let (rtp, rfp) = (self.seen[POSITIVE as usize + k], self.seen[k]);
+            let before = self.run_prev_tp[k];
+            if rtp > before {
+                self.run_ap[k].add(
+                    (rtp - before) as f64 / self.run_len[k] as f64
+                        * (rtp as f64 / (rtp + rfp) as f64),
+                );
+                self.run_prev_tp[k] = rtp;
+            }
+        }
+    }
 }
 
 /// sklearn's drop_intermediate on the raw curve, a point at a time: the first and last points
@@ -309,127 +383,6 @@ impl Roc {
     }
 }
 
-/// Sorted runs read as one sorted stream, a cache-sized chunk at a time: every chunk holds all
-/// the keys up to a bound from every run (so equal keys never straddle two chunks), merged
-/// pairwise without branches. The pooled scores are never copied whole: a point costs 4 bytes.
-struct MergedRuns<'a> {
-    runs: Vec<&'a [u32]>,
-    at: Vec<usize>,
-    chunk: usize,
-    buf: Vec<u32>,
-    scratch: Vec<u32>,
-    /// The next key of `buf` to hand out.
-    next: usize,
-}
-
-impl<'a> MergedRuns<'a> {
-    fn new(runs: &[&'a [u32]], chunk: usize) -> Self {
-        let runs: Vec<&[u32]> = runs.iter().copied().filter(|r| !r.is_empty()).collect();
-        assert!(runs.len() <= MAX_RUNS, "at most {MAX_RUNS} runs");
-        MergedRuns {
-            at: vec![0; runs.len()],
-            runs,
-            chunk: chunk.max(1),
-            buf: Vec::new(),
-            scratch: Vec::new(),
-            next: 0,
-        }
-    }
-
-    /// The current chunk from `next` on, refilled when it is used up; empty at the end.
-    fn rest(&mut self) -> &[u32] {
-        if self.next == self.buf.len() {
-            self.refill();
-        }
-        &self.buf[self.next..]
-    }
-
-    /// Hand out the keys equal to `t` at the front (0 if the next key is another); equal keys
-    /// are all in one chunk.
-    fn take_equal(&mut self, t: u32) -> u64 {
-        let n = self.rest().iter().take_while(|&&k| k == t).count();
-        self.next += n;
-        n as u64
-    }
-
-    fn refill(&mut self) {
-        self.buf.clear();
-        self.next = 0;
-        // The bound: the smallest of each unfinished run's key `chunk` ahead (or its last).
-        let Some(bound) = self
-            .runs
-            .iter()
-            .zip(&self.at)
-            .filter(|(r, &a)| a < r.len())
-            .map(|(r, &a)| r[(a + self.chunk - 1).min(r.len() - 1)])
-            .min()
-        else {
-            return;
-        };
-        let mut parts: [&[u32]; MAX_RUNS] = [&[]; MAX_RUNS];
-        for (k, (r, a)) in self.runs.iter().zip(self.at.iter_mut()).enumerate() {
-            let part = &r[*a..];
-            parts[k] = &part[..gallop_past(part, bound)];
-            *a += parts[k].len();
-        }
-        // Shortest first: each merge moves what was merged before again.
-        let parts = &mut parts[..self.runs.len()];
-        parts.sort_unstable_by_key(|p| p.len());
-        for part in parts.iter().filter(|p| !p.is_empty()) {
-            if self.buf.is_empty() {
-                self.buf.extend_from_slice(part);
-            } else {
-                merge_two(&self.buf, part, &mut self.scratch);
-                std::mem::swap(&mut self.buf, &mut self.scratch);
-            }
-        }
-    }
-}
-
-/// How many keys at the front of `run` (ascending) are at most `bound`: an exponential search
-/// from the front, so only the keys near it are touched (a binary search over the whole run
-/// misses the cache on every step).
-fn gallop_past(run: &[u32], bound: u32) -> usize {
-    let mut end = 1;
-    while end < run.len() && run[end - 1] <= bound {
-        end *= 2;
-    }
-    let start = end / 2;
-    let end = end.min(run.len());
-    start + run[start..end].partition_point(|&k| k <= bound)
-}
-
-/// `a` and `b` (each ascending) merged into `out` without a branch on the keys, from both
-/// ends at once: the smallest half from the front, the largest from the back, two independent
-/// chains of loads and compares instead of one. Each end reads past an exhausted input as a
-/// key no finite score has (0 and `u32::MAX` are NaNs).
-fn merge_two(a: &[u32], b: &[u32], out: &mut Vec<u32>) {
-    let n = a.len() + b.len();
-    out.clear();
-    out.resize(n, 0);
-    let (mut i, mut j) = (0usize, 0usize);
-    let (mut ia, mut jb) = (a.len(), b.len());
-    let (front, back) = out.split_at_mut(n / 2);
-    let m = back.len();
-    for k in 0..m {
-        // Back: the largest of what is left (b's on a tie, so each end takes its own).
-        let x = if ia > 0 { a[ia - 1] } else { 0 };
-        let y = if jb > 0 { b[jb - 1] } else { 0 };
-        let take_a = usize::from(x > y);
-        back[m - 1 - k] = x.max(y);
-        ia -= take_a;
-        jb -= 1 - take_a;
-        if k < front.len() {
-            let x = a.get(i).copied().unwrap_or(u32::MAX);
-            let y = b.get(j).copied().unwrap_or(u32::MAX);
-            let take_a = usize::from(x <= y);
-            front[k] = x.min(y);
-            i += take_a;
-            j += 1 - take_a;
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -445,20 +398,18 @@ mod tests {
     }
 
     fn metrics(scores: &[f32], labels: &[u8]) -> PointMetrics {
-        let mut pos: Vec<u32> = scores
+        let pos: Vec<u32> = scores
             .iter()
             .zip(labels)
             .filter(|(_, l)| **l == 1)
             .map(|(s, _)| key(*s))
             .collect();
-        let mut neg: Vec<u32> = scores
+        let neg: Vec<u32> = scores
             .iter()
             .zip(labels)
             .filter(|(_, l)| **l == 0)
             .map(|(s, _)| key(*s))
             .collect();
-        sort_keys(&mut pos);
-        sort_keys(&mut neg);
         point_metrics(&[&pos], &[&neg])
     }
 
@@ -511,7 +462,7 @@ mod tests {
     }
 
     #[test]
-    fn bucket_sort_sorts_like_the_standard_sort() {
+    fn tagged_keys_come_sorted_with_their_tags_and_ties_in_one_chunk() {
         // Spread, clustered and all-equal keys, above and below the bucketing threshold.
         let mut next = xorshift(0x9e37_79b9_7f4a_7c15u64);
         let cases: Vec<Vec<u32>> = vec![
@@ -525,11 +476,33 @@ mod tests {
             (0..1000).map(|_| next() as u32).collect(),
             (0..400_000).map(|_| next() as u32).collect(),
         ];
-        for mut v in cases {
-            let mut want = v.clone();
+        for v in cases {
+            // Split into a positive run and three negative ones.
+            let (p, rest) = v.split_at(v.len() / 50);
+            let (n0, rest) = rest.split_at(rest.len() / 3);
+            let (n1, n2) = rest.split_at(rest.len() / 2);
+            let mut want: Vec<u64> = p.iter().map(|&k| (u64::from(k) << 4) | 8).collect();
+            for (tag, run) in [n0, n1, n2].iter().enumerate() {
+                want.extend(run.iter().map(|&k| (u64::from(k) << 4) | tag as u64));
+            }
             want.sort_unstable();
-            sort_keys(&mut v);
-            assert_eq!(v, want);
+            let mut got: Vec<u64> = Vec::new();
+            let mut spans: Vec<(u64, u64)> = Vec::new();
+            for_each_sorted_chunk(&[p], &[n0, n1, n2], |chunk| {
+                spans.push((chunk[0] >> 4, chunk[chunk.len() - 1] >> 4));
+                got.extend_from_slice(chunk);
+            });
+            assert!(
+                got.windows(2).all(|w| w[0] >> 4 <= w[1] >> 4),
+                "ascending keys"
+            );
+            got.sort_unstable();
+            assert_eq!(got, want, "every key once, with its tag");
+            // A chunk's last key is below the next chunk's first: no tie straddles two.
+            assert!(
+                spans.windows(2).all(|w| w[0].1 < w[1].0),
+                "a tie straddles chunks"
+            );
         }
     }
 
@@ -541,11 +514,9 @@ mod tests {
         let mut neg: Vec<Vec<u32>> = Vec::new();
         for (np, nn) in [(40, 900), (0, 300), (25, 0), (70, 2000)] {
             let mut draw = |n: usize, bias: u64| -> Vec<u32> {
-                let mut v: Vec<u32> = (0..n)
+                (0..n)
                     .map(|_| key(((next() % 64 + bias) as f32 / 64.0).min(1.0)))
-                    .collect();
-                sort_keys(&mut v);
-                v
+                    .collect()
             };
             pos.push(draw(np, 16));
             neg.push(draw(nn, 0));
@@ -633,7 +604,7 @@ mod tests {
     }
 
     #[test]
-    fn chunked_pass_is_sklearn_on_the_pooled_arrays_to_the_bit() {
+    fn the_pass_is_sklearn_on_the_pooled_arrays_to_the_bit() {
         let mut next = xorshift(0x853c_49e6_748f_ea9bu64);
         let bits = |m: PointMetrics| {
             (
@@ -646,20 +617,20 @@ mod tests {
             )
         };
         // Coarse grids give ties within and across runs; fine ones give long negative stretches.
-        for (case, grid) in [4u64, 64, 1 << 20].into_iter().cycle().take(12).enumerate() {
+        // The last cases hold more than BUCKETED_FROM keys: the sort goes by bucket.
+        for (case, grid) in [4u64, 64, 1 << 20].into_iter().cycle().take(15).enumerate() {
             let runs = 1 + case % 5;
+            let big = usize::from(case >= 12);
             let mut draw = |n: usize, bias: u64| -> Vec<u32> {
-                let mut v: Vec<u32> = (0..n)
+                (0..n)
                     .map(|_| key(((next() % grid + bias) as f32 / grid as f32).min(1.5)))
-                    .collect();
-                sort_keys(&mut v);
-                v
+                    .collect()
             };
             let sizes: Vec<(usize, usize)> = (0..runs)
                 .map(|r| {
                     (
-                        (r * 37 + case * 11) % 90,
-                        50 + (r * 997 + case * 131) % 3000,
+                        (r * 37 + case * 11) % 90 + big * 900,
+                        50 + (r * 997 + case * 131) % 3000 + big * 90_000,
                     )
                 })
                 .collect();
@@ -671,14 +642,8 @@ mod tests {
             let want = sklearn_on_arrays(&pos, &neg);
             let p: Vec<&[u32]> = pos.iter().map(Vec::as_slice).collect();
             let n: Vec<&[u32]> = neg.iter().map(Vec::as_slice).collect();
-            for chunk in [1, 2, 3, 17, CHUNK] {
-                let (got, _) = point_metrics_in_chunks(&p, &n, true, chunk);
-                assert_eq!(
-                    bits(got),
-                    bits(want),
-                    "case {case}, grid {grid}, chunk {chunk}"
-                );
-            }
+            let (got, _) = point_metrics_by_run(&p, &n, true);
+            assert_eq!(bits(got), bits(want), "case {case}, grid {grid}");
         }
     }
 }

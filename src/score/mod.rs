@@ -19,7 +19,7 @@ use crate::layout::{list_scans, ScanRef};
 use crate::manifest::{BaseLayout, LabelTable};
 
 use cluster::{cluster, Clustering, ThresholdRule};
-use curve::{key, point_metrics_by_run, sort_keys_with, PointMetrics, Pool};
+use curve::{key, point_metrics_by_run, PointMetrics, Pool};
 use miou::{Confusion, SemanticMetrics};
 use object::{match_scan, object_metrics, ObjectCounts, ObjectMetrics};
 use predictions::{check_score_count, read_scores, read_scores_into, Method};
@@ -257,7 +257,7 @@ pub fn score(ds: &Dataset, methods: &[Method], protocol: Protocol) -> Result<Rep
     scans.sort_unstable_by_key(|(i, _)| *i);
 
     let mut results = Vec::new();
-    for (k, (m, mut pools)) in methods.iter().zip(method_pools).enumerate() {
+    for (k, (m, pools)) in methods.iter().zip(method_pools).enumerate() {
         let mut objects = m.instances.as_ref().map(|_| ObjectCounts::default());
         let mut confusion = m.has_semantics.then(|| Confusion::new(n_learning));
         let mut scored = 0;
@@ -466,19 +466,9 @@ impl PointPools {
         }
     }
 
-    /// The pooled metrics and the AP of each range bin. Sorts the pools in place (more points
-    /// may be added afterwards).
-    pub fn metrics(&mut self) -> (PointMetrics, Vec<RangeBin>) {
-        // Each bin's sort is independent: spread them over the threads. Then one pass over the
-        // pooled thresholds gives the pooled metrics and every bin's AP.
-        let mut pools: Vec<&mut Vec<u32>> = self
-            .bins
-            .iter_mut()
-            .flat_map(|b| [&mut b.pos, &mut b.neg])
-            .collect();
-        pools
-            .par_iter_mut()
-            .for_each_init(Vec::new, |scratch, pool| sort_keys_with(pool, scratch));
+    /// The pooled metrics and the AP of each range bin, from one sort of all the pools' keys
+    /// (the pools stay as they are: more points may be added afterwards).
+    pub fn metrics(&self) -> (PointMetrics, Vec<RangeBin>) {
         let pos: Vec<&[u32]> = self.bins.iter().map(|b| b.pos.as_slice()).collect();
         let neg: Vec<&[u32]> = self.bins.iter().map(|b| b.neg.as_slice()).collect();
         let (pooled, bin_ap) = point_metrics_by_run(&pos, &neg, true);
