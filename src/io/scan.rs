@@ -12,8 +12,15 @@ use crate::io::atomic::write_atomic;
 pub type Point = [f32; 4];
 
 /// The first point with a NaN or infinite value, if any (every reader and writer refuses it).
+/// Blocks of points are checked without a branch per value (all exponent bits set is NaN or
+/// infinity), and only a block that has one is searched.
 pub fn first_non_finite<const N: usize>(points: &[[f32; N]]) -> Option<usize> {
-    points.iter().position(|p| !p.iter().all(|v| v.is_finite()))
+    const BLOCK: usize = 64;
+    let bad = |v: &f32| v.to_bits() & 0x7F80_0000 == 0x7F80_0000;
+    points.chunks(BLOCK).enumerate().find_map(|(b, block)| {
+        let any = block.iter().flatten().fold(false, |a, v| a | bad(v));
+        any.then(|| b * BLOCK + block.iter().position(|p| p.iter().any(bad)).unwrap_or(0))
+    })
 }
 /// One return of a raw nuScenes sweep: x, y, z, intensity, ring index.
 pub type SweepPoint = [f32; 5];
@@ -216,6 +223,33 @@ pub fn write_labels(path: &Path, labels: &[Label]) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn first_non_finite_finds_the_first_nan_or_infinity_anywhere() {
+        let finite = [
+            0.0,
+            -0.0,
+            1.0,
+            f32::MAX,
+            f32::MIN,
+            f32::MIN_POSITIVE,
+            1e-45,
+            -1e-45,
+        ];
+        let clean: Vec<Point> = (0..300).map(|i| [finite[i % 8], 1.0, -2.0, 0.5]).collect();
+        assert_eq!(first_non_finite(&clean), None);
+        for bad in [f32::NAN, -f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+            for at in [0, 1, 62, 63, 64, 65, 127, 128, 255, 299] {
+                for coord in 0..4 {
+                    let mut p = clean.clone();
+                    p[at][coord] = bad;
+                    p[299.min(at + 7)][3] = bad; // a later one does not hide the first
+                    let want = p.iter().position(|q| q.iter().any(|v| !v.is_finite()));
+                    assert_eq!(first_non_finite(&p), want, "{bad} at {at}.{coord}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn label_packs_semantic_low_instance_high() {
