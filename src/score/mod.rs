@@ -378,23 +378,36 @@ pub fn evaluated_bins(
     anomaly_label: u16,
     protocol: Protocol,
 ) -> Option<Vec<u8>> {
+    is_scored(n, &range, &semantic, anomaly_label, protocol).then(|| {
+        (0..n)
+            .map(|k| evaluated_bin(range(k), semantic(k)))
+            .collect()
+    })
+}
+
+/// Whether the protocol scores a scan of `n` points: under `stu`, only with at least 5
+/// evaluated anomaly points (the ranges of its anomaly points alone are asked for).
+fn is_scored(
+    n: usize,
+    range: impl Fn(usize) -> f32,
+    semantic: impl Fn(usize) -> u16,
+    anomaly_label: u16,
+    protocol: Protocol,
+) -> bool {
     let n_anomaly = (0..n)
         .filter(|&k| semantic(k) == anomaly_label && range_bin(range(k)) != NOT_EVALUATED)
         .count() as u64;
-    if protocol == Protocol::Stu && n_anomaly < MIN_POINTS {
-        return None;
+    protocol != Protocol::Stu || n_anomaly >= MIN_POINTS
+}
+
+/// A point's `RANGE_BINS` index, or `NOT_EVALUATED` (unlabelled, or outside 2.5–50 m).
+#[inline]
+fn evaluated_bin(range: f32, semantic: u16) -> u8 {
+    if semantic == 0 {
+        NOT_EVALUATED
+    } else {
+        range_bin(range)
     }
-    Some(
-        (0..n)
-            .map(|k| {
-                if semantic(k) == 0 {
-                    NOT_EVALUATED
-                } else {
-                    range_bin(range(k))
-                }
-            })
-            .collect(),
-    )
 }
 
 /// The point-level pools of one method: the float32 score keys of the evaluated points by
@@ -427,8 +440,8 @@ impl PointPools {
         }
     }
 
-    /// As [`PointPools::add`], with the anomalies given by the labels (the loop `score` runs
-    /// on every point: no per-point closure, no index).
+    /// As [`PointPools::add`], with the anomalies given by the labels (for bins worked out once
+    /// for several pools).
     pub fn add_labelled(
         &mut self,
         bin: &[u8],
@@ -437,6 +450,24 @@ impl PointPools {
         scores: &[f32],
     ) {
         for ((&b, l), &score) in bin.iter().zip(labels).zip(scores) {
+            if b != NOT_EVALUATED {
+                self.push(b, l.semantic() == anomaly_label, score);
+            }
+        }
+    }
+
+    /// One scan's points with their labels and scores, each point's bin worked out as it is
+    /// pooled (the loop `score` runs on every point of a scored scan: no bin vector, no
+    /// per-point closure, no index).
+    pub fn add_scan(
+        &mut self,
+        points: &[Point],
+        labels: &[Label],
+        anomaly_label: u16,
+        scores: &[f32],
+    ) {
+        for ((p, l), &score) in points.iter().zip(labels).zip(scores) {
+            let b = evaluated_bin(stu_range(p), l.semantic());
             if b != NOT_EVALUATED {
                 self.push(b, l.semantic() == anomaly_label, score);
             }
@@ -529,15 +560,17 @@ fn score_scan(
     read_labeled_scan_into(&s.scan, &s.labels, &mut buf.points, &mut buf.labels)?;
     let (points, labels) = (&buf.points, &buf.labels);
     let anomaly = |l: &Label| l.semantic() == ds.anomaly_label;
-    let bins = evaluated_bins(
-        points.len(),
-        |k| stu_range(&points[k]),
-        |k| labels[k].semantic(),
-        ds.anomaly_label,
-        protocol,
-    );
-    let scored = bins.is_some();
-    let bin = bins.unwrap_or_default();
+    let range = |k: usize| stu_range(&points[k]);
+    let semantic = |k: usize| labels[k].semantic();
+    let scored = is_scored(points.len(), range, semantic, ds.anomaly_label, protocol);
+    // Instances are matched on the evaluated points: their bins, once for all methods.
+    let bin: Vec<u8> = if scored && methods.iter().any(|m| m.instances.is_some()) {
+        (0..points.len())
+            .map(|k| evaluated_bin(range(k), semantic(k)))
+            .collect()
+    } else {
+        Vec::new()
+    };
     let evaluated = |k: usize| bin[k] != NOT_EVALUATED;
 
     let mut out = Vec::with_capacity(methods.len());
@@ -545,7 +578,7 @@ fn score_scan(
         let path = m.score_path(s)?;
         if scored {
             read_scores_into(&path, points.len(), &mut buf.scores)?;
-            pools.add_labelled(&bin, labels, ds.anomaly_label, &buf.scores);
+            pools.add_scan(points, labels, ds.anomaly_label, &buf.scores);
         } else {
             check_score_count(&path, points.len())?;
         }
