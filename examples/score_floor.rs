@@ -20,6 +20,10 @@ use lidar_ood::synth::{meshes::write_modelnet_tree, write_base_dataset, SensorPr
 use lidar_ood::{Error, Result};
 use rand::{Rng, SeedableRng};
 
+#[path = "../tests/common/real_base.rs"]
+mod real_base;
+use real_base::cycled_real_base;
+
 #[derive(clap::Parser)]
 struct Args {
     /// Work folder (inputs are made once and reused).
@@ -44,29 +48,6 @@ fn main() {
         eprintln!("error: {e}");
         std::process::exit(1);
     }
-}
-
-/// `n` scans cycling the real labelled scans of sequence 00 (symlinks), under `base`.
-fn cycled_real_base(real: &Path, base: &Path, n: usize) -> Result<()> {
-    let from = real.join("semantickitti/sequences/00");
-    let ids: Vec<String> =
-        list_scans(&real.join("semantickitti"), BaseLayout::Semantickitti, None)?
-            .into_iter()
-            .filter(|s| s.labels.exists())
-            .map(|s| s.id)
-            .collect();
-    for (sub, ext) in [("velodyne", "bin"), ("labels", "label")] {
-        let dir = base.join("sequences/08").join(sub);
-        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
-        for k in 0..n {
-            let src =
-                std::fs::canonicalize(from.join(sub).join(format!("{}.{ext}", ids[k % ids.len()])))
-                    .map_err(|e| Error::io(from.join(sub), e))?;
-            let dst = dir.join(format!("{k:06}.{ext}"));
-            std::os::unix::fs::symlink(&src, &dst).map_err(|e| Error::io(&dst, e))?;
-        }
-    }
-    Ok(())
 }
 
 /// Random float32 scores for every scan of `dataset`, in `.bin`, `.txt` and `.npy` method
@@ -108,7 +89,9 @@ fn make_inputs(args: &Args) -> Result<()> {
     let classes: Vec<String> = m.classes.classes.iter().map(|c| c.name.clone()).collect();
     let modelnet = args.out.join("modelnet");
     write_modelnet_tree(&modelnet, &classes, 3)?;
-    cycled_real_base(&args.real, &args.out.join("real/base"), args.scans)?;
+    // Sequence 08: the split the built-in manifest scores.
+    cycled_real_base(&args.real, &args.out.join("real"), "08", args.scans)
+        .map_err(|e| Error::io(&args.real, e))?;
     write_base_dataset(
         &args.out.join("synthetic/base"),
         &SensorProfile::builtin("semantickitti")?,

@@ -57,7 +57,7 @@ fn plant_shortcuts(dataset: &Path) {
 fn no_trivial_rule_finds_the_objects_of_real_kitti_scans_by_value_or_order_but_planted_ones_do() {
     let Some(real) = real_data() else { return };
     let dir = tempfile::tempdir().unwrap();
-    let base = cycled_real_base(&real, dir.path(), 12);
+    let base = cycled_real_base(&real, dir.path(), "00", 12).unwrap();
     let manifest = real_class_manifest(dir.path(), 1.0);
     let modelnet = real.join("modelnet");
     for mode in ["range-image", "raycast", "raycast-moving"] {
@@ -176,7 +176,7 @@ fn instances_in(labels: &Path, classes: &[u16]) -> usize {
 fn audit_base_compares_each_inserted_object_with_the_real_cars_of_its_base_scans() {
     let Some(real) = real_data() else { return };
     let dir = tempfile::tempdir().unwrap();
-    let base = cycled_real_base(&real, dir.path(), 12);
+    let base = cycled_real_base(&real, dir.path(), "00", 12).unwrap();
     let manifest = real_class_manifest(dir.path(), 1.0);
     let out = dir.path().join("moving");
     let modelnet = real.join("modelnet");

@@ -86,7 +86,7 @@ fn find<'a>(list: &'a Value, key: &str, name: &str) -> &'a Value {
 fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
     let Some(real) = real_data() else { return };
     let dir = tempfile::tempdir().unwrap();
-    let base = cycled_real_base(&real, dir.path(), 12);
+    let base = cycled_real_base(&real, dir.path(), "00", 12).unwrap();
     let manifest = real_class_manifest(dir.path(), 1.0);
     let modelnet = real.join("modelnet");
     let generate = |out: &Path, effects: &str| {
@@ -204,7 +204,7 @@ fn range_image_objects_stray_in_azimuth_as_the_scans_returns_do() {
     // The range image's even columns are a shortcut the azimuth-gap rule takes; with the
     // scan's jitter it finds the objects no better than chance allows.
     let tmp = tempfile::tempdir().unwrap();
-    let base = cycled_real_base(&real, tmp.path(), 12);
+    let base = cycled_real_base(&real, tmp.path(), "00", 12).unwrap();
     let manifest = real_class_manifest(tmp.path(), 1.0);
     let modelnet = real.join("modelnet");
     let gap_rule = |effects: &str| {

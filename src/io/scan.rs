@@ -11,6 +11,9 @@ use crate::io::atomic::write_atomic;
 /// One LiDAR return as stored in a SemanticKITTI scan: x, y, z (m), intensity.
 pub type Point = [f32; 4];
 
+/// One return of a raw nuScenes sweep: x, y, z, intensity, ring index.
+pub type SweepPoint = [f32; 5];
+
 /// The first point with a NaN or infinite value, if any (every reader and writer refuses it).
 /// Blocks of points are checked without a branch per value (all exponent bits set is NaN or
 /// infinity), and only a block that has one is searched.
@@ -22,8 +25,6 @@ pub fn first_non_finite<const N: usize>(points: &[[f32; N]]) -> Option<usize> {
         any.then(|| b * BLOCK + block.iter().position(|p| p.iter().any(bad)).unwrap_or(0))
     })
 }
-/// One return of a raw nuScenes sweep: x, y, z, intensity, ring index.
-pub type SweepPoint = [f32; 5];
 
 /// A SemanticKITTI label word.
 #[derive(

@@ -196,7 +196,8 @@ fn for_each_sorted_chunk(pos: &[&[u32]], neg: &[&[u32]], mut f: impl FnMut(&[u64
 }
 
 /// A bucket's packed keys (low 16 key bits above a 4-bit tag) sorted on their key bits: two
-/// counting passes of 8 bits, through `tmp` and back.
+/// counting passes of 8 bits, through `tmp` and back. (`radsort` on the whole word takes a
+/// third pass for the tag's byte: 1.07x the whole `score` on real multi.)
 fn sort_packed(keys: &mut [u32], tmp: &mut Vec<u32>) {
     if keys.len() <= 64 {
         keys.sort_unstable(); // by key, then tag: the tag order within a key does not matter
@@ -233,10 +234,10 @@ fn sort_packed(keys: &mut [u32], tmp: &mut Vec<u32>) {
 /// AP = Σ (R_k − R_{k−1}) P_k over all of them, and the ROC with sklearn's drop_intermediate,
 /// decided on a sliding window of three raw points; each run's AP from its own counts.
 struct Walk {
-    np: u64,
     tp: u64,
     fp: u64,
-    /// Keys seen so far by tag (side and run).
+    /// Keys seen so far by tag (side and run); `tp` and `fp` are their sums by side, kept
+    /// apart for the pass's hot loop.
     seen: [u64; 16],
     ap: Sum,
     prev_tp: u64,
@@ -251,7 +252,6 @@ impl Walk {
     fn new(np: u64, nn: u64, paired_pos: &[&[u32]]) -> Self {
         let runs = paired_pos.len();
         Walk {
-            np,
             tp: 0,
             fp: 0,
             seen: [0; 16],
@@ -301,7 +301,7 @@ impl Walk {
     fn positives_at_threshold(&mut self) {
         let (tp, fp) = (self.tp, self.fp);
         self.ap
-            .add((tp - self.prev_tp) as f64 / self.np as f64 * (tp as f64 / (tp + fp) as f64));
+            .add((tp - self.prev_tp) as f64 / self.roc.np as f64 * (tp as f64 / (tp + fp) as f64));
         self.prev_tp = tp;
         for k in 0..self.run_ap.len() {
             let (rtp, rfp) = (self.seen[POSITIVE as usize + k], self.seen[k]);

@@ -378,11 +378,14 @@ pub fn evaluated_bins(
     anomaly_label: u16,
     protocol: Protocol,
 ) -> Option<Vec<u8>> {
-    is_scored(n, &range, &semantic, anomaly_label, protocol).then(|| {
-        (0..n)
-            .map(|k| evaluated_bin(range(k), semantic(k)))
-            .collect()
-    })
+    is_scored(n, &range, &semantic, anomaly_label, protocol).then(|| bins(n, range, semantic))
+}
+
+/// Each of `n` points' `evaluated_bin`.
+fn bins(n: usize, range: impl Fn(usize) -> f32, semantic: impl Fn(usize) -> u16) -> Vec<u8> {
+    (0..n)
+        .map(|k| evaluated_bin(range(k), semantic(k)))
+        .collect()
 }
 
 /// Whether the protocol scores a scan of `n` points: under `stu`, only with at least 5
@@ -484,7 +487,7 @@ impl PointPools {
         }
     }
 
-    /// Move another's points in after these (the order of appends is the pooling order).
+    /// Move another's points in (a pool is a multiset: the order of appends changes nothing).
     pub fn append(&mut self, other: PointPools) {
         for (dst, src) in self.bins.iter_mut().zip(other.bins) {
             for (d, s) in [(&mut dst.pos, src.pos), (&mut dst.neg, src.neg)] {
@@ -565,9 +568,7 @@ fn score_scan(
     let scored = is_scored(points.len(), range, semantic, ds.anomaly_label, protocol);
     // Instances are matched on the evaluated points: their bins, once for all methods.
     let bin: Vec<u8> = if scored && methods.iter().any(|m| m.instances.is_some()) {
-        (0..points.len())
-            .map(|k| evaluated_bin(range(k), semantic(k)))
-            .collect()
+        bins(points.len(), range, semantic)
     } else {
         Vec::new()
     };

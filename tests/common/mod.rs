@@ -12,6 +12,10 @@ use lidar_ood::generate::record::ObjectRecord;
 use lidar_ood::io::{read_labeled_scan, Label};
 use lidar_ood::manifest::Manifest;
 
+mod real_base;
+#[allow(unused_imports)] // not every test binary takes it
+pub use real_base::cycled_real_base;
+
 /// `../shared/data/real` beside the checkout. Missing data skips a test, except under
 /// LIDAR_OOD_REQUIRE_REAL_DATA=1 (CI), where it fails it.
 pub fn real_data() -> Option<PathBuf> {
@@ -162,26 +166,6 @@ pub fn generate_real(
     args.extend(["--sequences", "00", "--limit", "2"]);
     args.extend_from_slice(extra);
     run_ok(&args)
-}
-
-/// A base of `n` scans cycling the two real SemanticKITTI scans (each copy its own id, so its
-/// own draws).
-pub fn cycled_real_base(real: &Path, root: &Path, n: usize) -> PathBuf {
-    let from = real.join("semantickitti/sequences/00");
-    let base = root.join("base");
-    for sub in ["velodyne", "labels"] {
-        std::fs::create_dir_all(base.join("sequences/00").join(sub)).unwrap();
-    }
-    for i in 0..n {
-        for (sub, ext) in [("velodyne", "bin"), ("labels", "label")] {
-            std::fs::copy(
-                from.join(sub).join(format!("{:06}.{ext}", i % 2)),
-                base.join(format!("sequences/00/{sub}/{i:06}.{ext}")),
-            )
-            .unwrap();
-        }
-    }
-    base
 }
 
 /// `lidar-ood audit --dataset DATASET --json ...` with `extra` arguments, its report parsed.
