@@ -40,8 +40,11 @@ pub enum SensorEffects {
     /// The paper's: objects as the model makes them.
     #[default]
     None,
-    /// Estimated per scan from the scan itself.
+    /// Estimated per scan from the scan itself, the intensity response on its surfaces.
     Scan,
+    /// As `Scan`, with the intensity response read on the scan's real objects where it has
+    /// enough of them (their zeros and spread).
+    ScanObjects,
 }
 
 impl SensorEffects {
@@ -53,6 +56,7 @@ impl SensorEffects {
         match self {
             SensorEffects::None => "none",
             SensorEffects::Scan => "scan",
+            SensorEffects::ScanObjects => "scan-objects",
         }
     }
 }
@@ -63,7 +67,8 @@ impl std::str::FromStr for SensorEffects {
         match s {
             "none" => Ok(SensorEffects::None),
             "scan" => Ok(SensorEffects::Scan),
-            _ => Err(format!("{s:?}: expected none or scan")),
+            "scan-objects" => Ok(SensorEffects::ScanObjects),
+            _ => Err(format!("{s:?}: expected none, scan or scan-objects")),
         }
     }
 }
@@ -75,24 +80,53 @@ pub struct ScanEffects {
     pub intensity: IntensityResponse,
     pub ray_drop: RayDrop,
     pub azimuth_jitter: AzimuthJitter,
+    /// What the intensity response was read on.
+    pub response_source: ResponseSource,
+}
+
+/// What a scan's intensity response was read on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ResponseSource {
+    /// The scan's real objects (the dataset's panoptic "things"): objects respond as the
+    /// scan's objects do.
+    RealObjects,
+    /// The scan's surfaces, for a scan with too few real-object returns (or a dataset whose
+    /// label table names no real objects).
+    Surfaces,
 }
 
 impl ScanEffects {
-    /// Estimate every effect from the scan (`ground`: the labels range noise is read on);
-    /// what cannot be estimated is named.
+    /// Estimate every effect from the scan (`ground`: the labels range noise is read on;
+    /// `real_object`: the labels of the real objects the response is read on, when they have
+    /// enough returns); what cannot be estimated is named.
     pub fn estimate(
         points: &[Point],
         labels: &[Label],
         sensor: &SensorEstimate,
         ground: impl Fn(u16) -> bool,
+        real_object: impl Fn(u16) -> bool,
     ) -> Result<Self, String> {
         // Every effect reads the rings along their turns: gathered once, with each point's
         // azimuth.
         let turns = Turns::of(points, sensor);
         let range_noise = RangeNoise::estimate_on(points, labels, sensor, &turns, ground)
             .ok_or("too little allowed ground on any ring to read the sensor's range noise from")?;
-        let intensity = IntensityResponse::estimate_on(points, sensor, &turns)
-            .ok_or("too few returns with ring neighbours to read the intensity response from")?;
+        // Each point's real object: its whole label (class and instance) when its class is one.
+        let object_of: Vec<Option<u32>> = (labels.iter())
+            .map(|l| real_object(l.semantic()).then_some(l.0))
+            .collect();
+        let (intensity, response_source) =
+            match IntensityResponse::estimate_on_objects(points, &object_of) {
+                Some(intensity) => (intensity, ResponseSource::RealObjects),
+                None => (
+                    IntensityResponse::estimate_on(points, sensor, &turns).ok_or(
+                        "too few returns with ring neighbours to read the intensity response from",
+                    )?,
+                    ResponseSource::Surfaces,
+                ),
+            };
+        // On surfaces: a real object's holes come in runs (a window), which independent drops
+        // at its rate (a fifth of a KITTI car's firings) would not (PROTOCOL.md §5b).
         let ray_drop = RayDrop::estimate_on(points, sensor, &turns);
         let azimuth_jitter = AzimuthJitter::estimate_on(points, sensor, &turns);
         Ok(ScanEffects {
@@ -100,6 +134,7 @@ impl ScanEffects {
             intensity,
             ray_drop,
             azimuth_jitter,
+            response_source,
         })
     }
 }
@@ -315,6 +350,11 @@ const MAX_RATIOS: usize = 4096;
 /// A return's neighbours: up to this many on each side along its ring, within
 /// `NEIGHBOUR_STEPS` native steps of the next.
 const NEIGHBOURS: usize = 2;
+/// The scan's real objects give the response when they have at least this many returns
+/// 2.5 m out or more (else the scan's surfaces do).
+const MIN_OBJECT_RETURNS: usize = 200;
+/// An object's ratios are read when it has at least this many non-zero returns.
+const MIN_OBJECT_VALUES: usize = 5;
 
 /// How the scan's sensor turns an expected intensity into what it writes, read from the scan:
 /// how often it writes exactly 0, and how far a value lies from its neighbours'. A return's
@@ -409,23 +449,70 @@ impl IntensityResponse {
                 row
             })
             .collect();
-        let ratios = ratios
-            .into_iter()
-            .map(|mut v| {
-                if v.len() < MIN_BIN_RETURNS {
-                    v = all_ratios.clone();
-                }
-                let stride = v.len().div_ceil(MAX_RATIOS).max(1);
-                let mut kept: Vec<f64> = v.into_iter().step_by(stride).collect();
-                kept.sort_by(f64::total_cmp);
-                kept
-            })
-            .collect();
         Some(IntensityResponse {
             level_edges,
             zero_share,
             returns: counts,
-            ratios,
+            ratios: kept_ratios(ratios, &all_ratios),
+        })
+    }
+
+    /// The response read on the scan's real objects (`object_of`: each point's object, None
+    /// for the rest), the way the sensor wrote them: per range bin, the share of their returns
+    /// that read 0, and the ratios of a non-zero return to its object's mean non-zero value
+    /// (objects of at least `MIN_OBJECT_VALUES` of them); a range bin of fewer than
+    /// `MIN_BIN_RETURNS` returns or ratios takes all the objects'. One level: what a real
+    /// object's value would have been without the sensor is not in the scan. None with fewer
+    /// than `MIN_OBJECT_RETURNS` returns or `MIN_BIN_RETURNS` ratios.
+    fn estimate_on_objects(points: &[Point], object_of: &[Option<u32>]) -> Option<Self> {
+        let mut means: std::collections::BTreeMap<u32, (f64, usize)> = Default::default();
+        for (p, o) in points.iter().zip(object_of) {
+            if let Some(o) = o.filter(|_| p[3] > 0.0 && range_m(p) >= MIN_RANGE_M) {
+                let m = means.entry(o).or_default();
+                m.0 += p[3] as f64;
+                m.1 += 1;
+            }
+        }
+        let bins = RESPONSE_RANGES_M.len();
+        let (mut zeros, mut counts) = (vec![0usize; bins], vec![0usize; bins]);
+        let mut ratios: Vec<Vec<f64>> = vec![Vec::new(); bins];
+        for (p, o) in points.iter().zip(object_of) {
+            let Some(o) = *o else { continue };
+            let r = range_m(p);
+            if r < MIN_RANGE_M {
+                continue;
+            }
+            let b = range_bin(r);
+            counts[b] += 1;
+            let (sum, n) = means.get(&o).copied().unwrap_or((0.0, 0));
+            if p[3] == 0.0 {
+                zeros[b] += 1;
+            } else if n >= MIN_OBJECT_VALUES {
+                ratios[b].push(p[3] as f64 * n as f64 / sum);
+            }
+        }
+        let all_ratios: Vec<f64> = ratios.iter().flatten().copied().collect();
+        let (z, c): (usize, usize) = (zeros.iter().sum(), counts.iter().sum());
+        if c < MIN_OBJECT_RETURNS || all_ratios.len() < MIN_BIN_RETURNS {
+            return None;
+        }
+        let overall = z as f64 / c as f64;
+        let zero_share = (0..bins)
+            .map(|b| {
+                let share = if counts[b] >= MIN_BIN_RETURNS {
+                    zeros[b] as f64 / counts[b] as f64
+                } else {
+                    overall
+                };
+                [share; LEVELS]
+            })
+            .collect();
+        let returns = counts.iter().map(|&n| [n; LEVELS]).collect();
+        Some(IntensityResponse {
+            level_edges: Vec::new(),
+            zero_share,
+            returns,
+            ratios: kept_ratios(ratios, &all_ratios),
         })
     }
 
@@ -443,6 +530,22 @@ impl IntensityResponse {
             expected * ratios[k]
         }
     }
+}
+
+/// Each range bin's ratios, sorted, at most `MAX_RATIOS` of them taken evenly; a bin of fewer
+/// than `MIN_BIN_RETURNS` takes `all`.
+fn kept_ratios(ratios: Vec<Vec<f64>>, all: &[f64]) -> Vec<Vec<f64>> {
+    (ratios.into_iter())
+        .map(|mut v| {
+            if v.len() < MIN_BIN_RETURNS {
+                v = all.to_vec();
+            }
+            let stride = v.len().div_ceil(MAX_RATIOS).max(1);
+            let mut kept: Vec<f64> = v.into_iter().step_by(stride).collect();
+            kept.sort_by(f64::total_cmp);
+            kept
+        })
+        .collect()
 }
 
 fn range_bin(r: f64) -> usize {
@@ -572,6 +675,56 @@ mod tests {
         let draws: Vec<f64> = (0..4000).map(|_| r.draw(0.3, 15.0, &mut rng)).collect();
         let zeros = draws.iter().filter(|&&v| v == 0.0).count() as f64 / draws.len() as f64;
         assert!((zeros - truth).abs() < 0.03, "{zeros}");
+    }
+
+    /// On the synthetic KITTI-like sensor's cars (its real objects), which read 0 with
+    /// probability 0.1 like every surface: the response read on them gives 0.1 in every range
+    /// bin it can tell, whatever the rest of the scan reads (here every other return is made
+    /// to read 0).
+    #[test]
+    fn the_response_is_read_on_the_real_objects_when_the_scan_has_them() {
+        let profile = SensorProfile::builtin("semantickitti").unwrap();
+        let truth = imperfections(&profile).zero_share;
+        let (mut points, labels) = synthetic_scan(&profile, 0, 1).unwrap();
+        let car = |l: u16| l == 10;
+        for (p, l) in points.iter_mut().zip(&labels) {
+            if !car(l.semantic()) {
+                p[3] = 0.0;
+            }
+        }
+        let sensor = crate::rings::estimate(&points).unwrap();
+        let ground = |l: u16| l == 40;
+        let e = ScanEffects::estimate(&points, &labels, &sensor, ground, car).unwrap();
+        assert_eq!(e.response_source, ResponseSource::RealObjects);
+        let r = &e.intensity;
+        let total: usize = r.returns.iter().map(|n| n[0]).sum();
+        assert!(total >= MIN_OBJECT_RETURNS, "{total} car returns");
+        for (b, (row, n)) in r.zero_share.iter().zip(&r.returns).enumerate() {
+            let from = if n[0] >= MIN_BIN_RETURNS { n[0] } else { total };
+            let tolerance = 4.0 * (truth * (1.0 - truth) / from as f64).sqrt();
+            assert!(row.iter().all(|&z| z == row[0]), "one level: {row:?}");
+            assert!(
+                (row[0] - truth).abs() <= tolerance,
+                "range bin {b}: {} from {from} returns",
+                row[0]
+            );
+        }
+        // Ratios to each car's mean: about 1 on average, none from the zeroed surfaces.
+        for v in &r.ratios {
+            assert!(!v.is_empty() && v.iter().all(|&x| x > 0.0));
+            let mean = v.iter().sum::<f64>() / v.len() as f64;
+            assert!(
+                (0.8..=1.25).contains(&mean),
+                "mean ratio {mean} of {}",
+                v.len()
+            );
+        }
+        // Without real objects the scan's (zeroed) surfaces give it.
+        let objects = e.intensity;
+        let e = ScanEffects::estimate(&points, &labels, &sensor, ground, |_| false).unwrap();
+        assert_eq!(e.response_source, ResponseSource::Surfaces);
+        assert_eq!(e.intensity.level_edges.len(), LEVELS - 1);
+        assert!(e.intensity.zero_share != objects.zero_share);
     }
 
     /// A synthetic scan whose returns are each turned about the axis by N(0, 0.004°): the

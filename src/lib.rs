@@ -18,6 +18,7 @@ pub mod manifest;
 pub mod math;
 pub mod mesh;
 pub mod modelnet;
+pub mod real_objects;
 pub mod rings;
 pub mod score;
 pub mod stats;

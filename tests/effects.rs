@@ -96,9 +96,12 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
         run_ok(&a)
     };
     let (plain, rough) = (dir.path().join("plain"), dir.path().join("rough"));
+    let like_cars = dir.path().join("like-cars");
     generate(&plain, "none");
     generate(&rough, "scan");
+    generate(&like_cars, "scan-objects");
     let (a, b) = (audit(&plain, &base), audit(&rough, &base));
+    let c = audit(&like_cars, &base);
     let noise = |r: &Value, k: &str| {
         find(&r["objects"]["cues"], "cue", "surface-noise")[k]
             .as_f64()
@@ -128,6 +131,29 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
     assert!(
         cue(&b, "intensity-cv", "inserted_median") > cue(&a, "intensity-cv", "inserted_median")
     );
+    // With the response read on the scan's real objects (`scan-objects`) they read 0 as often
+    // as the real cars do and vary as much: those two cues stop telling them apart.
+    for k in ["zero-share", "intensity-cv"] {
+        eprintln!(
+            "{k}: scan {:.3} (AUROC {:.2}), scan-objects {:.3} (AUROC {:.2}), real {:.3}",
+            cue(&b, k, "inserted_median"),
+            cue(&b, k, "auroc"),
+            cue(&c, k, "inserted_median"),
+            cue(&c, k, "auroc"),
+            cue(&c, k, "real_median")
+        );
+        assert!(cue(&b, k, "auroc") > 0.9, "{k}");
+        let ratio = cue(&c, k, "inserted_median") / cue(&c, k, "real_median");
+        assert!(
+            (0.67..=1.5).contains(&ratio),
+            "{k}: {ratio}x the real objects'"
+        );
+        assert!(cue(&c, k, "auroc") <= 0.7, "{k}");
+    }
+    let ds: Value =
+        serde_json::from_str(&std::fs::read_to_string(like_cars.join("dataset.json")).unwrap())
+            .unwrap();
+    assert_eq!(ds["identity"]["sensor_effects"], "scan-objects");
     // The smoothness rule no longer finds them.
     let smooth = |r: &Value| find(&r["detectors"], "name", "smoothness").clone();
     eprintln!("smoothness: plain {}, scan {}", smooth(&a), smooth(&b));

@@ -244,10 +244,10 @@ fn real_object_classes_are_the_published_panoptic_things() {
         ("labels-semantickitti.toml", kitti),
         ("labels-nuscenes.toml", nuscenes),
     ] {
-        let ours = lidar_ood::audit::objects::real_object_classes(labels).unwrap();
+        let ours = lidar_ood::real_objects::real_object_classes(labels).unwrap();
         assert_eq!(ours, quoted(published), "{labels}");
         let table: LabelTable =
             toml::from_str(lidar_ood::manifest::builtin(labels).unwrap()).unwrap();
-        lidar_ood::audit::objects::real_object_labels(&table, &ours).unwrap();
+        lidar_ood::real_objects::real_object_labels(&table, &ours).unwrap();
     }
 }

@@ -80,7 +80,7 @@ class Inserter:
     ``modelnet`` is a ModelNet40 folder or a list of mesh files (each in its class's folder).
     ``seed`` defaults to the manifest's; ``sampling`` (``"range-image"``, ``"raycast"``,
     ``"raycast-moving"``) to the manifest's mode (range-image for the built-ins);
-    ``sensor_effects`` is None or ``"scan"``; ``classes`` a subset of the manifest's classes to
+    ``sensor_effects`` is None, ``"scan"`` or ``"scan-objects"``; ``classes`` a subset of the manifest's classes to
     draw (keep the evaluation classes out of training); ``anomalous_fraction`` replaces the
     split's share of scans that receive objects (e.g. 1.0 when the loader decides itself).
 
@@ -160,7 +160,7 @@ def score(dataset, predictions, **options) -> dict:
 def generate(manifest, split, base, modelnet, out, **options) -> dict:
     """``lidar-ood generate --json`` as a dict (the run's summary). Keyword options as on the
     command line: seed, jobs, shard ("K/N"), limit, sequences (a list), force, sampling
-    ("range-image", "raycast" or "raycast-moving"), sensor_effects ("none" or "scan")."""
+    ("range-image", "raycast" or "raycast-moving"), sensor_effects ("none", "scan" or "scan-objects")."""
     return _json.loads(_lidar_ood.generate_json(manifest, split, base, modelnet, out, **options))
 
 

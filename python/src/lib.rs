@@ -449,13 +449,14 @@ fn label_words(obj: &Bound<'_, PyAny>) -> PyResult<Vec<lidar_ood::io::Label>> {
     })
 }
 
-/// `sensor_effects=`: None or "none" (the paper's), or "scan".
+/// `sensor_effects=`: None or "none" (the paper's), "scan" or "scan-objects".
 fn parse_effects(s: Option<&str>) -> PyResult<lidar_ood::effects::SensorEffects> {
     match s {
         None | Some("none") => Ok(lidar_ood::effects::SensorEffects::None),
         Some("scan") => Ok(lidar_ood::effects::SensorEffects::Scan),
+        Some("scan-objects") => Ok(lidar_ood::effects::SensorEffects::ScanObjects),
         Some(other) => Err(value_error(format!(
-            "sensor_effects: expected None, \"none\" or \"scan\", got {other:?}"
+            "sensor_effects: expected None, \"none\", \"scan\" or \"scan-objects\", got {other:?}"
         ))),
     }
 }

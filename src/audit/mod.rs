@@ -284,7 +284,7 @@ pub fn audit_objects(
             let table = crate::dataset::DatasetJson::read(dataset)?
                 .manifest_file(dataset)?
                 .label_table;
-            objects::real_object_classes(&table).ok_or_else(|| {
+            crate::real_objects::real_object_classes(&table).ok_or_else(|| {
                 crate::error::Error::usage(format!(
                     "manifests/real-objects.toml names no real-object classes for the label \
                      table {table}: pass --real-objects with its classes"
@@ -324,7 +324,7 @@ fn rules_on_real_objects(
 ) -> Result<RealObjectRules> {
     let ds = crate::dataset::DatasetJson::read(dataset)?;
     let manifest = ds.manifest(dataset)?;
-    let real = objects::real_object_labels(&manifest.labels, classes)
+    let real = crate::real_objects::real_object_labels(&manifest.labels, classes)
         .map_err(|m| crate::error::Error::usage(format!("--real-objects: {m}")))?;
     let listed: std::collections::BTreeSet<String> = (crate::dataset::read_insertions(dataset)?)
         .into_iter()

@@ -16,18 +16,19 @@
 //! - intensity CV: standard deviation over mean of its intensities;
 //! - zero share: the share of its intensities that are exactly 0.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 use crate::dataset::{read_insertions, DatasetJson};
 use crate::error::{Error, Result};
 use crate::io::{read_labeled_scan, Label, Point};
 use crate::layout::{list_scans, ScanRef};
-use crate::manifest::{BaseLayout, LabelTable};
+use crate::manifest::BaseLayout;
 use crate::math::atan2;
+use crate::real_objects::real_object_labels;
 use crate::rings::{median, SensorEstimate, SweepMotion};
 
 /// Objects of fewer points are not compared: the generator's own floor (`min_visible_points`)
@@ -35,59 +36,6 @@ use crate::rings::{median, SensorEstimate, SweepMotion};
 pub const MIN_OBJECT_POINTS: usize = 10;
 /// Ring neighbours farther apart than this many native steps are not neighbours on a surface.
 const NEIGHBOUR_STEPS: f64 = 1.5;
-
-const REAL_OBJECTS: &str = include_str!("../../manifests/real-objects.toml");
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RealObjectsFile {
-    table: Vec<RealObjectsEntry>,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RealObjectsEntry {
-    labels: String,
-    classes: Vec<String>,
-}
-
-/// The real-object classes `manifests/real-objects.toml` names for a label table (by the
-/// table's file name, however the manifest referred to it); None for a table it does not list.
-pub fn real_object_classes(label_table: &str) -> Option<Vec<String>> {
-    let file: RealObjectsFile = toml::from_str(REAL_OBJECTS).expect("built-in, tested");
-    let name = Path::new(label_table)
-        .file_name()
-        .and_then(|n| n.to_str())
-        .unwrap_or(label_table);
-    (file.table.into_iter())
-        .find(|t| t.labels == name)
-        .map(|t| t.classes)
-}
-
-/// The raw label ids of the learning classes `classes` of `table`; an unknown name is an error.
-pub fn real_object_labels(
-    table: &LabelTable,
-    classes: &[String],
-) -> std::result::Result<BTreeSet<u16>, String> {
-    let mut ids = BTreeSet::new();
-    for c in classes {
-        let learning = (table.learning_classes.iter())
-            .position(|l| l == c)
-            .filter(|&k| k > 0)
-            .ok_or_else(|| {
-                format!(
-                    "real-object class {c:?} is not a learning class of the label table ({})",
-                    table.learning_classes[1..].join(", ")
-                )
-            })?;
-        ids.extend(
-            (table.labels.iter())
-                .filter(|l| l.learning == learning)
-                .map(|l| l.id),
-        );
-    }
-    Ok(ids)
-}
 
 /// One object's sensor cues.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -480,29 +428,5 @@ mod tests {
         let sd = (share * m * m + (1.0 - share) * (0.4 - m) * (0.4 - m)).sqrt();
         assert!((o.intensity_cv.unwrap() - sd / m).abs() < 1e-6, "{o:?}");
         assert!((o.range_m - 8.0).abs() < 1e-3, "{o:?}");
-    }
-
-    #[test]
-    fn the_real_object_tables_name_learning_classes_of_their_label_tables() {
-        for (table, n) in [
-            ("labels-semantickitti.toml", 8),
-            ("labels-nuscenes.toml", 10),
-        ] {
-            let classes = real_object_classes(table).unwrap();
-            assert_eq!(classes.len(), n);
-            let labels: LabelTable =
-                toml::from_str(crate::manifest::builtin(table).unwrap()).unwrap();
-            let ids = real_object_labels(&labels, &classes).unwrap();
-            assert!(!ids.is_empty());
-        }
-        assert!(real_object_classes("labels-semanticposs.toml").is_none());
-        assert!(real_object_classes("/some/where/labels-semantickitti.toml").is_some());
-        let labels: LabelTable =
-            toml::from_str(crate::manifest::builtin("labels-semantickitti.toml").unwrap()).unwrap();
-        let err = real_object_labels(&labels, &["chair".to_string()]).unwrap_err();
-        assert!(err.contains("\"chair\""), "{err}");
-        // Moving classes count as their learning class.
-        let car = real_object_labels(&labels, &["car".to_string()]).unwrap();
-        assert!(car.contains(&10) && car.contains(&252), "{car:?}");
     }
 }

@@ -30,8 +30,10 @@ pub struct Args {
     /// beams from where the sensor was at each firing of a sweep taken while moving.
     #[arg(long)]
     sampling: Option<SamplingMode>,
-    /// Sensor effects on the inserted objects: `none` (the paper's, default) or `scan`
-    /// (estimated per scan from the scan itself: range noise per ring; PROTOCOL.md §5b).
+    /// Sensor effects on the inserted objects: `none` (the paper's, default), `scan`
+    /// (estimated per scan from the scan itself: range noise, intensity response, ray drop,
+    /// firing jitter; PROTOCOL.md §5b) or `scan-objects` (as `scan`, the intensity response
+    /// read on the scan's real objects: their zeros and spread).
     #[arg(long, default_value = "none")]
     sensor_effects: lidar_ood::effects::SensorEffects,
     #[command(flatten)]

@@ -76,6 +76,7 @@ pub struct Inserter {
     split: SplitRules,
     classes: ClassTable,
     surfaces: AllowedSurfaces,
+    real_objects: crate::real_objects::RealObjects,
     models: MeshCache,
     sampling: ObjectSampling,
     seed: u64,
@@ -118,6 +119,7 @@ impl Inserter {
         });
         Ok(Inserter {
             surfaces: AllowedSurfaces::new(&rules.surfaces, &manifest.labels),
+            real_objects: crate::real_objects::RealObjects::of(&manifest)?,
             seed: opts.seed.unwrap_or(manifest.file.seed),
             models: MeshCache::new(index),
             split_name: split.to_string(),
@@ -193,6 +195,7 @@ impl Inserter {
             &self.surfaces,
             &self.classes,
             &self.models,
+            &self.real_objects,
             s,
         );
         let mut rng = self.stream(key);

@@ -311,8 +311,17 @@ fn with_run_context<T>(
     before_work()?;
     let models = MeshCache::new(index);
     let surfaces = grid::AllowedSurfaces::new(&rules.surfaces, &m.labels);
+    let real_objects = crate::real_objects::RealObjects::of(m)?;
     f(&RunContext {
-        ctx: Context::of_run(m, rules, &surfaces, &m.classes, &models, sampling),
+        ctx: Context::of_run(
+            m,
+            rules,
+            &surfaces,
+            &m.classes,
+            &models,
+            &real_objects,
+            sampling,
+        ),
         seed,
         dataset: &m.file.name,
         split,

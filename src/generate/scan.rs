@@ -15,6 +15,7 @@ use crate::error::{Error, Result};
 use crate::io::{Label, Point};
 use crate::manifest::{ClassTable, Manifest, PlacementRules, SamplingMode, SplitRules};
 use crate::math::hypot;
+use crate::real_objects::RealObjects;
 use crate::rings;
 
 use super::beams::{ObjectBeams, PlacedMesh};
@@ -45,6 +46,8 @@ pub struct Context<'a> {
     pub projection: Projection,
     pub sampling: SamplingMode,
     pub sensor_effects: SensorEffects,
+    /// The labels whose objects `--sensor-effects scan` reads the response on.
+    pub real_objects: &'a RealObjects,
     pub anomaly_label: u16,
 }
 
@@ -57,6 +60,7 @@ impl<'a> Context<'a> {
         surfaces: &'a AllowedSurfaces,
         classes: &'a ClassTable,
         models: &'a MeshCache,
+        real_objects: &'a RealObjects,
         sampling: ObjectSampling,
     ) -> Self {
         Context {
@@ -68,6 +72,7 @@ impl<'a> Context<'a> {
             projection: Projection::new(&m.file.sensor),
             sampling: sampling.mode,
             sensor_effects: sampling.effects,
+            real_objects,
             anomaly_label: m.file.anomaly_label,
         }
     }
@@ -194,7 +199,8 @@ impl Workspace {
     ) -> Result<(IndexedScan<'s>, Layer<'s>, &'s mut Vec<[f64; 3]>)> {
         self.index.rebuild(points, labels, ctx.surfaces, ctx.rules);
         self.effects = None;
-        let wanted = ctx.sensor_effects == SensorEffects::Scan;
+        let wanted = !ctx.sensor_effects.is_none();
+        let on_objects = ctx.sensor_effects == SensorEffects::ScanObjects;
         // The effects are read off the scan itself, ring by ring (range noise on its ground).
         let effects = |sensor: Option<&rings::SensorEstimate>| -> Result<Option<ScanEffects>> {
             if !wanted {
@@ -204,7 +210,8 @@ impl Workspace {
                 Error::usage("--sensor-effects scan: the scan's rings cannot be estimated")
             })?;
             let ground = |l: u16| ctx.surfaces.contains(Label::new(l, 0));
-            ScanEffects::estimate(points, labels, sensor, ground)
+            let real_object = |l: u16| on_objects && ctx.real_objects.contains(l);
+            ScanEffects::estimate(points, labels, sensor, ground, real_object)
                 .map(Some)
                 .map_err(|why| Error::usage(format!("--sensor-effects scan: {why}")))
         };
