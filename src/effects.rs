@@ -18,7 +18,9 @@
 //! Gaussian noise.
 //!
 //! **Ray drop** (`RayDrop`): how often a ring's laser fires at a surface and gets nothing back,
-//! from the holes in the scan's own surfaces; object points are lost at that rate.
+//! from the holes in the scan's own surfaces; object points are lost at that rate. With
+//! `scan-objects` the intensity response and the holes (`HoleRuns`, in runs) are read on the
+//! scan's real objects instead.
 //!
 //! **Firing-azimuth jitter** (`AzimuthJitter`): how far a ring's returns stray in azimuth from
 //! an even step, from the second differences of its azimuths; object points whose azimuths are
@@ -42,8 +44,8 @@ pub enum SensorEffects {
     None,
     /// Estimated per scan from the scan itself, the intensity response on its surfaces.
     Scan,
-    /// As `Scan`, with the intensity response read on the scan's real objects where it has
-    /// enough of them (their zeros and spread).
+    /// As `Scan`, with the intensity response and ray drop read on the scan's real objects
+    /// where it has enough of them (their zeros, spread and holes).
     ScanObjects,
 }
 
@@ -125,9 +127,12 @@ impl ScanEffects {
                     ResponseSource::Surfaces,
                 ),
             };
-        // On surfaces: a real object's holes come in runs (a window), which independent drops
-        // at its rate (a fifth of a KITTI car's firings) would not (PROTOCOL.md §5b).
-        let ray_drop = RayDrop::estimate_on(points, sensor, &turns);
+        // `scan-objects`: the real objects' holes, in their runs (a window; the same share lost
+        // firing by firing would riddle the objects with single holes); else the surfaces'.
+        let mut ray_drop = RayDrop::estimate_on(points, sensor, &turns);
+        if response_source == ResponseSource::RealObjects {
+            ray_drop.runs = HoleRuns::estimate_on(points, sensor, &turns, &object_of);
+        }
         let azimuth_jitter = AzimuthJitter::estimate_on(points, sensor, &turns);
         Ok(ScanEffects {
             range_noise,
@@ -153,6 +158,73 @@ const DROP_RANGE_M: f64 = 50.0;
 #[derive(Debug, Clone, PartialEq)]
 pub struct RayDrop {
     pub rate: Vec<f64>,
+    /// `scan-objects`: the holes of the scan's real objects, which come in runs (a window, a
+    /// dark panel); None: each firing is lost on its own at its ring's rate.
+    pub runs: Option<HoleRuns>,
+}
+
+/// How a scan's real objects lose firings: between two consecutive returns of a ring of one
+/// object (both 2.5-50 m out), a gap of k native steps (rounded, k ≥ 2) is one hole of k − 1
+/// lost firings. A firing that returns from an object opens a hole with probability `start`
+/// (holes over those returns), and the hole takes as many firings as one of `lengths` (the
+/// holes' sizes, sorted), drawn uniformly.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HoleRuns {
+    pub start: f64,
+    pub lengths: Vec<u32>,
+    /// The returns and holes they were read from.
+    pub returns: usize,
+}
+
+impl HoleRuns {
+    /// The holes of the objects of `object_of` along the rings; None with fewer than
+    /// `MIN_OBJECT_RETURNS` returns, or a scan stored firing by firing (its no-returns are
+    /// points of their own).
+    fn estimate_on(
+        points: &[Point],
+        sensor: &SensorEstimate,
+        turns: &Turns,
+        object_of: &[Option<u32>],
+    ) -> Option<Self> {
+        if sensor.source == RingSource::FiringOrder {
+            return None;
+        }
+        let within = |i: usize| (MIN_RANGE_M..=DROP_RANGE_M).contains(&range_m(&points[i]));
+        let (mut returns, mut lengths) = (0usize, Vec::new());
+        for (k, m) in turns.members.iter().enumerate() {
+            let step = sensor.rings[k].azimuth_step_deg;
+            for w in m.windows(2) {
+                let (a, b) = (w[0] as usize, w[1] as usize);
+                if object_of[a].is_none()
+                    || object_of[a] != object_of[b]
+                    || !within(a)
+                    || !within(b)
+                {
+                    continue;
+                }
+                returns += 1;
+                let gap = turns.gap_deg(w[0], w[1]) / step;
+                if gap > NEIGHBOUR_STEPS {
+                    lengths.push((gap.round() as u32).saturating_sub(1).max(1));
+                }
+            }
+        }
+        if returns < MIN_OBJECT_RETURNS {
+            return None;
+        }
+        lengths.sort_unstable();
+        Some(HoleRuns {
+            start: lengths.len() as f64 / returns as f64,
+            lengths,
+            returns,
+        })
+    }
+
+    /// The share of firings lost: lost over returns and lost.
+    pub fn rate(&self) -> f64 {
+        let lost: u64 = self.lengths.iter().map(|&l| l as u64).sum();
+        lost as f64 / (self.returns as u64 + lost).max(1) as f64
+    }
 }
 
 impl RayDrop {
@@ -165,6 +237,7 @@ impl RayDrop {
         if sensor.source == RingSource::FiringOrder {
             return RayDrop {
                 rate: vec![0.0; sensor.rings.len()],
+                runs: None,
             };
         }
         let rate = (turns.members.iter().enumerate())
@@ -193,7 +266,7 @@ impl RayDrop {
                 }
             })
             .collect();
-        RayDrop { rate }
+        RayDrop { rate, runs: None }
     }
 }
 
@@ -719,12 +792,26 @@ mod tests {
                 v.len()
             );
         }
+        // Their holes: the synthetic sensor loses 4 % of its firings, each on its own.
+        let runs = e.ray_drop.runs.as_ref().expect("read on the cars");
+        assert!(
+            (0.02..=0.07).contains(&runs.rate()),
+            "car drop {}",
+            runs.rate()
+        );
+        assert_eq!(
+            runs.lengths[runs.lengths.len() / 2],
+            1,
+            "{:?}",
+            runs.lengths
+        );
         // Without real objects the scan's (zeroed) surfaces give it.
         let objects = e.intensity;
         let e = ScanEffects::estimate(&points, &labels, &sensor, ground, |_| false).unwrap();
         assert_eq!(e.response_source, ResponseSource::Surfaces);
         assert_eq!(e.intensity.level_edges.len(), LEVELS - 1);
         assert!(e.intensity.zero_share != objects.zero_share);
+        assert!(e.ray_drop.runs.is_none());
     }
 
     /// A synthetic scan whose returns are each turned about the axis by N(0, 0.004°): the

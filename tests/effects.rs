@@ -132,7 +132,18 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
         cue(&b, "intensity-cv", "inserted_median") > cue(&a, "intensity-cv", "inserted_median")
     );
     // With the response read on the scan's real objects (`scan-objects`) they read 0 as often
-    // as the real cars do and vary as much: those two cues stop telling them apart.
+    // as the real cars do, vary as much and lose firings in holes as the cars do: the first
+    // two cues stop telling them apart, and return rate tells less.
+    eprintln!(
+        "return-rate: scan {:.3} (AUROC {:.2}), scan-objects {:.3} (AUROC {:.2}), real {:.3}",
+        cue(&b, "return-rate", "inserted_median"),
+        cue(&b, "return-rate", "auroc"),
+        cue(&c, "return-rate", "inserted_median"),
+        cue(&c, "return-rate", "auroc"),
+        cue(&c, "return-rate", "real_median")
+    );
+    assert!(cue(&c, "return-rate", "inserted_median") < cue(&b, "return-rate", "inserted_median"));
+    assert!(cue(&c, "return-rate", "auroc") < cue(&b, "return-rate", "auroc"));
     for k in ["zero-share", "intensity-cv"] {
         eprintln!(
             "{k}: scan {:.3} (AUROC {:.2}), scan-objects {:.3} (AUROC {:.2}), real {:.3}",
@@ -245,6 +256,11 @@ fn range_image_objects_stray_in_azimuth_as_the_scans_returns_do() {
     let (plain, jittered) = (gap_rule("none"), gap_rule("scan"));
     eprintln!("azimuth-gap regularity: plain {plain}, scan {jittered}");
     assert!(plain["ap"].as_f64().unwrap() > 10.0, "{plain}");
-    assert!(jittered["ap"].as_f64().unwrap() <= 2.0, "{jittered}");
-    assert!(jittered["auroc"].as_f64().unwrap() <= 60.0, "{jittered}");
+    // `scan-objects` loses firings in the real cars' holes (runs): its gaps tell no more.
+    let with_holes = gap_rule("scan-objects");
+    eprintln!("azimuth-gap regularity: scan-objects {with_holes}");
+    for rule in [&jittered, &with_holes] {
+        assert!(rule["ap"].as_f64().unwrap() <= 2.0, "{rule}");
+        assert!(rule["auroc"].as_f64().unwrap() <= 60.0, "{rule}");
+    }
 }

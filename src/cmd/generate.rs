@@ -33,7 +33,7 @@ pub struct Args {
     /// Sensor effects on the inserted objects: `none` (the paper's, default), `scan`
     /// (estimated per scan from the scan itself: range noise, intensity response, ray drop,
     /// firing jitter; PROTOCOL.md §5b) or `scan-objects` (as `scan`, the intensity response
-    /// read on the scan's real objects: their zeros and spread).
+    /// and ray drop read on the scan's real objects: their zeros, spread and holes).
     #[arg(long, default_value = "none")]
     sensor_effects: lidar_ood::effects::SensorEffects,
     #[command(flatten)]

@@ -499,8 +499,8 @@ fn jitter_azimuths(shaded: &mut ShadedObject, jitter: &AzimuthJitter, rng: &mut 
 }
 
 /// Each object point lost with its ring's drop rate (`effects::RayDrop`), one draw per point
-/// in emission order; a drop that would leave the object fewer than `min_visible` points is
-/// not taken. The scan points behind a dropped point stay removed: the beam hit the object.
+/// in emission order, or (`scan-objects`) in holes of the real objects' sizes, opened at their
+/// rate; a drop that would leave the object fewer than `min_visible` points is not taken. The scan points behind a dropped point stay removed: the beam hit the object.
 fn drop_rays(
     shaded: ShadedObject,
     drop: &RayDrop,
@@ -510,8 +510,26 @@ fn drop_rays(
     use rand::Rng;
     let n = shaded.points.len();
     let (mut keep, mut kept) = (Vec::with_capacity(n), 0);
+    // The open hole (`scan-objects`): its ring, and how many more firings it takes.
+    let mut hole: (u16, u32) = (0, 0);
     for (j, &ring) in shaded.rings.iter().enumerate() {
-        let lost = rng.random::<f64>() < drop.rate.get(ring as usize).copied().unwrap_or(0.0);
+        let lost = match &drop.runs {
+            None => rng.random::<f64>() < drop.rate.get(ring as usize).copied().unwrap_or(0.0),
+            // Points of a ring are emitted along its turn: a hole takes the next ones.
+            Some(_) if hole.1 > 0 && hole.0 == ring => {
+                hole.1 -= 1;
+                true
+            }
+            Some(runs) => {
+                hole.1 = 0;
+                let opens = rng.random::<f64>() < runs.start && !runs.lengths.is_empty();
+                if opens {
+                    let size = runs.lengths[rng.random_range(0..runs.lengths.len())];
+                    hole = (ring, size - 1);
+                }
+                opens
+            }
+        };
         let k = !lost || kept + (n - j - 1) < min_visible;
         kept += usize::from(k);
         keep.push(k);
@@ -629,4 +647,74 @@ fn record_objects(
             attempts: pl.attempts,
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::effects::{HoleRuns, RayDrop};
+    use rand::SeedableRng;
+
+    fn object(rings: &[u16]) -> ShadedObject {
+        ShadedObject {
+            points: (0..rings.len())
+                .map(|i| [i as f32, 0.0, 0.0, 0.0])
+                .collect(),
+            rings: rings.to_vec(),
+            replaces: None,
+        }
+    }
+
+    /// Holes opened at `start`, each of `size` firings.
+    fn holes(start: f64, size: u32) -> RayDrop {
+        RayDrop {
+            rate: Vec::new(),
+            runs: Some(HoleRuns {
+                start,
+                lengths: vec![size],
+                returns: 1000,
+            }),
+        }
+    }
+
+    /// `scan-objects`: holes open at the real objects' rate and take as many firings of the
+    /// ring as a real hole did, never running on into the next ring; the object keeps its
+    /// `min_visible` points.
+    #[test]
+    fn holes_come_in_runs_of_the_real_objects_sizes_within_a_ring() {
+        let rings: Vec<u16> = (0..4u16)
+            .flat_map(|r| std::iter::repeat_n(r, 500))
+            .collect();
+        let drop = holes(0.05, 4);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let kept = drop_rays(object(&rings), &drop, 10, &mut rng);
+        let kept_at: Vec<usize> = kept.points.iter().map(|p| p[0] as usize).collect();
+        // The lost points, as runs of consecutive emissions.
+        let mut lost_runs: Vec<(usize, usize)> = Vec::new();
+        let mut next = 0;
+        for &i in kept_at.iter().chain(std::iter::once(&rings.len())) {
+            if i > next {
+                lost_runs.push((next, i - next));
+            }
+            next = i + 1;
+        }
+        for &(from, len) in &lost_runs {
+            let ring = rings[from];
+            // A run is one hole of 4 or back-to-back holes, cut where its ring ends.
+            let ring_end = (ring as usize + 1) * 500;
+            assert!(len % 4 == 0 || from + len == ring_end, "run {from}+{len}");
+            assert!(rings[from..from + len].iter().all(|&r| r == ring));
+        }
+        // Each point outside a hole opens one with 0.05: 4 p / (1 + 3 p) of them are lost.
+        let share = 1.0 - kept_at.len() as f64 / rings.len() as f64;
+        let expected = 0.2 / 1.15;
+        assert!(
+            (share - expected).abs() < 0.04,
+            "lost {share}, expected {expected}"
+        );
+        // Holes everywhere: the object still keeps its floor.
+        let all = holes(1.0, 3);
+        let kept = drop_rays(object(&[0; 40]), &all, 10, &mut rng);
+        assert_eq!(kept.points.len(), 10);
+    }
 }
