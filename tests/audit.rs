@@ -101,6 +101,26 @@ fn no_trivial_rule_finds_the_objects_of_real_kitti_scans_by_value_or_order_but_p
             assert!(num(d, "ap") <= 2.0, "{mode}: {name} {d}");
             assert!(num(d, "auroc") <= 75.0, "{mode}: {name} {d}");
         }
+        // The paper's range image re-projects each object point at its row's centre, between
+        // the sensor's rings: a rule that reads the rings off the file finds them. So does it
+        // find `raycast`'s (cast from where the sweep started, off the moving sensor's rings),
+        // and not `raycast-moving`'s, cast from where the sensor was (README).
+        let ring = detector(&report, "ring-residual");
+        match mode {
+            "range-image" => {
+                assert!(
+                    num(ring, "auroc") > 90.0 && num(ring, "ap") > 20.0,
+                    "{ring}"
+                )
+            }
+            "raycast" => assert!(num(ring, "ap") > 5.0, "{ring}"),
+            // Reversed, a little: its rays go through the returns behind the objects, the
+            // road's mostly, which lie nearer their rings than the scan's average return.
+            _ => {
+                assert!(num(ring, "ap") <= 2.0, "{mode}: {ring}");
+                assert!(num(ring, "auroc") <= 70.0, "{mode}: {ring}");
+            }
+        }
         if mode == "raycast" {
             // The shortcuts planted back are found at once.
             plant_shortcuts(&out);

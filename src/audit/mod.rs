@@ -74,6 +74,12 @@ pub fn detectors() -> Vec<Detector> {
             score: low_elevation,
         },
         Detector {
+            name: "ring-residual",
+            rule: "|elevation - the nearest of the rings read off the file| (its point order, \
+                   the sweep's motion): how far off the sensor's beams a point lies",
+            score: ring_residual,
+        },
+        Detector {
             name: "intensity-step",
             rule: "distance of the intensity from the nearest multiple of the smallest step \
                    between the values holding 90 % of the scan's points",
@@ -151,6 +157,30 @@ fn low_elevation(points: &[Point]) -> Vec<f32> {
     points
         .iter()
         .map(|p| -((p[2] as f64).atan2((p[0] as f64).hypot(p[1] as f64)) as f32))
+        .collect()
+}
+
+fn ring_residual(points: &[Point]) -> Vec<f32> {
+    // The rings as a method would read them from the file alone; a scan whose rings cannot be
+    // read gives every point the same score.
+    let Ok(sensor) = crate::rings::estimate(points) else {
+        return vec![0.0; points.len()];
+    };
+    let motion = crate::rings::sweep_motion(points, &sensor).filter(|m| m.explains_the_rings());
+    points
+        .iter()
+        .map(|p| {
+            let r = match &motion {
+                Some(m) => m.residual_deg(p),
+                None => sensor.residual_deg(p),
+            };
+            // A no-return at the origin has no elevation.
+            if r.is_finite() {
+                r as f32
+            } else {
+                0.0
+            }
+        })
         .collect()
 }
 
