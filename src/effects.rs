@@ -82,6 +82,9 @@ pub struct ScanEffects {
     pub intensity: IntensityResponse,
     pub ray_drop: RayDrop,
     pub azimuth_jitter: AzimuthJitter,
+    /// The rings' beams, for the range image's points (set by the range-image layer when the
+    /// scan is stored ring by ring; None otherwise).
+    pub on_rings: Option<RingElevation>,
     /// What the intensity response was read on.
     pub response_source: ResponseSource,
 }
@@ -139,6 +142,7 @@ impl ScanEffects {
             intensity,
             ray_drop,
             azimuth_jitter,
+            on_rings: None,
             response_source,
         })
     }
@@ -672,6 +676,95 @@ impl Turns {
     }
 }
 
+/// How a scan's returns lie on its rings: each ring's beam model, seen from where the sensor
+/// was when the sweep's motion explains the rings (el = θ + h / R, `rings::SweepMotion`), from
+/// the origin otherwise (el = θ + asin(h / R)), and how far the ring's returns stray from it in
+/// elevation (σ = 1.4826 MAD of their signed residuals, 2.5 m out or more, about 256 returns
+/// a ring evenly over the scan). The paper's range
+/// image re-projects an object point at its row's centre, between the rings; with effects it is
+/// put on the beam of the ring it is written in, as the sensor would have seen it
+/// (`put_on_ring`).
+/// Returns per ring the spread of a ring's elevations is read from (about).
+const SPREAD_SAMPLES: usize = 256;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct RingElevation {
+    motion: Option<crate::rings::SweepMotion>,
+    /// Per ring: θ (rad), h (m).
+    model: Vec<[f64; 2]>,
+    /// Per ring: σ of its returns' elevations about the model, rad.
+    pub sigma_rad: Vec<f64>,
+}
+
+impl RingElevation {
+    /// The rings of `sensor` on the scan's `points`, with the sweep's motion when it explains
+    /// them.
+    pub fn estimate(points: &[Point], sensor: &SensorEstimate) -> Self {
+        let motion = crate::rings::sweep_motion(points, sensor).filter(|m| m.explains_the_rings());
+        let model = match &motion {
+            Some(m) => m.rings.clone(),
+            None => (sensor.rings.iter())
+                .map(|r| [r.elevation_deg.to_radians(), r.vertical_offset_m])
+                .collect(),
+        };
+        let mut ring = RingElevation {
+            motion,
+            model,
+            sigma_rad: Vec::new(),
+        };
+        // Each ring's spread from up to about `SPREAD_SAMPLES` of its returns, evenly over the
+        // scan (seeing a point from the moving sensor takes a few steps).
+        let stride = (points.len() / (SPREAD_SAMPLES * ring.model.len()).max(1)).max(1);
+        let mut residuals: Vec<Vec<f64>> = vec![Vec::new(); ring.model.len()];
+        for (p, &k) in points.iter().zip(&sensor.ring_of).step_by(stride) {
+            if range_m(p) < MIN_RANGE_M {
+                continue;
+            }
+            let (_, r, el, _) = ring.seen(p);
+            residuals[k as usize].push(el - ring.elevation(k as usize, r));
+        }
+        ring.sigma_rad = residuals.iter_mut().map(|v| mad_sigma(v)).collect();
+        ring
+    }
+
+    /// A point as the sensor saw it: where the sensor was (x, y), its range, elevation and
+    /// azimuth from there (rad).
+    fn seen(&self, p: &Point) -> ([f64; 2], f64, f64, f64) {
+        let q = match &self.motion {
+            Some(m) => m.seen_from_sensor(p),
+            None => *p,
+        };
+        let o = [(p[0] - q[0]) as f64, (p[1] - q[1]) as f64];
+        let (x, y, z) = (q[0] as f64, q[1] as f64, q[2] as f64);
+        let d = (x * x + y * y).sqrt();
+        let atan2 = crate::math::atan2;
+        (o, (d * d + z * z).sqrt(), atan2(z, d), atan2(y, x))
+    }
+
+    /// Ring `k`'s beam elevation at range `r` from where the sensor was, rad.
+    fn elevation(&self, k: usize, r: f64) -> f64 {
+        let [theta, h] = self.model[k];
+        match self.motion {
+            Some(_) => theta + h / r,
+            None => theta + crate::math::asin((h / r).clamp(-1.0, 1.0)),
+        }
+    }
+
+    /// Point `p` moved onto ring `k`'s beam at its range and azimuth as the sensor saw it, off
+    /// it by N(0, σ of the ring) in elevation (one draw).
+    pub fn put_on_ring(&self, p: &Point, k: usize, rng: &mut impl rand::Rng) -> [f32; 3] {
+        let (o, r, _, az) = self.seen(p);
+        let sigma = self.sigma_rad.get(k).copied().unwrap_or(0.0);
+        let el = self.elevation(k, r) + crate::math::gaussian(rng, sigma);
+        let ((se, ce), (sa, ca)) = (crate::math::sin_cos(el), crate::math::sin_cos(az));
+        [
+            (o[0] + r * ce * ca) as f32,
+            (o[1] + r * ce * sa) as f32,
+            (r * se) as f32,
+        ]
+    }
+}
+
 /// 1.4826 × the median absolute deviation from the median: σ for Gaussian values.
 fn mad_sigma(v: &mut [f64]) -> f64 {
     let m = median(v).unwrap_or(0.0);
@@ -812,6 +905,46 @@ mod tests {
         assert_eq!(e.intensity.level_edges.len(), LEVELS - 1);
         assert!(e.intensity.zero_share != objects.zero_share);
         assert!(e.ray_drop.runs.is_none());
+    }
+
+    /// The synthetic sensor's rings are exact (a laser's elevation is constant, seen from its
+    /// offset origin): their returns stray by nothing, and a point between two rings is put on
+    /// the beam of the one it is given, at its range and azimuth.
+    #[test]
+    fn a_point_between_the_rings_is_put_on_its_rings_beam() {
+        use rand::SeedableRng;
+        let profile = SensorProfile::builtin("semantickitti").unwrap();
+        let (points, _) = synthetic_scan(&profile, 0, 1).unwrap();
+        let sensor = crate::rings::estimate(&points).unwrap();
+        let on = RingElevation::estimate(&points, &sensor);
+        assert!(on.motion.is_none(), "the synthetic sensor stands still");
+        let mut sigma = on.sigma_rad.clone();
+        assert!(median(&mut sigma).unwrap().to_degrees() < 1e-3, "{sigma:?}");
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        for k in [5usize, 40] {
+            let (a, b) = (&sensor.rings[k], &sensor.rings[k + 1]);
+            // Halfway between ring k and the next, 12 m out at azimuth 30°.
+            let el = ((a.elevation_deg + b.elevation_deg) / 2.0).to_radians();
+            let (r, az) = (12.0f64, 30f64.to_radians());
+            let p = [
+                (r * el.cos() * az.cos()) as f32,
+                (r * el.cos() * az.sin()) as f32,
+                (r * el.sin()) as f32,
+                0.0,
+            ];
+            let q = on.put_on_ring(&p, k, &mut rng);
+            let (x, y, z) = (q[0] as f64, q[1] as f64, q[2] as f64);
+            let d = (x * x + y * y).sqrt();
+            assert!(((d * d + z * z).sqrt() - r).abs() < 1e-4);
+            assert!((y.atan2(x) - az).abs() < 1e-5);
+            let want = a.elevation_at(r);
+            let got = z.atan2(d).to_degrees();
+            assert!((got - want).abs() < 2e-3, "ring {k}: {got} for {want}");
+            assert!(
+                (got - el.to_degrees()).abs() > 0.1,
+                "it moved onto the ring"
+            );
+        }
     }
 
     /// A synthetic scan whose returns are each turned about the axis by N(0, 0.004°): the

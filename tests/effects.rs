@@ -244,23 +244,32 @@ fn range_image_objects_stray_in_azimuth_as_the_scans_returns_do() {
     let base = cycled_real_base(&real, tmp.path(), "00", 12).unwrap();
     let manifest = real_class_manifest(tmp.path(), 1.0);
     let modelnet = real.join("modelnet");
-    let gap_rule = |effects: &str| {
+    let rules = |effects: &str| {
         let out = tmp.path().join(effects);
         let mut a = generate_cmd(s(&manifest), "multi", &base, &modelnet, &out);
         a.extend(["--sequences", "00", "--sampling", "range-image"]);
         a.extend(["--sensor-effects", effects]);
         run_ok(&a);
-        let r = audit(&out, &base);
-        find(&r["detectors"], "name", "azimuth-gap-regularity").clone()
+        audit(&out, &base)
     };
-    let (plain, jittered) = (gap_rule("none"), gap_rule("scan"));
+    let (plain_rules, scan_rules) = (rules("none"), rules("scan"));
+    let gap_rule = |r: &Value| find(&r["detectors"], "name", "azimuth-gap-regularity").clone();
+    let (plain, jittered) = (gap_rule(&plain_rules), gap_rule(&scan_rules));
     eprintln!("azimuth-gap regularity: plain {plain}, scan {jittered}");
     assert!(plain["ap"].as_f64().unwrap() > 10.0, "{plain}");
     // `scan-objects` loses firings in the real cars' holes (runs): its gaps tell no more.
-    let with_holes = gap_rule("scan-objects");
+    let with_holes = gap_rule(&rules("scan-objects"));
     eprintln!("azimuth-gap regularity: scan-objects {with_holes}");
     for rule in [&jittered, &with_holes] {
         assert!(rule["ap"].as_f64().unwrap() <= 2.0, "{rule}");
         assert!(rule["auroc"].as_f64().unwrap() <= 60.0, "{rule}");
     }
+    // The image's rows are not the rings: the paper's objects lie between them, and a rule
+    // reading the rings off the file finds them; with effects they are on the rings' beams.
+    let ring_rule = |r: &Value| find(&r["detectors"], "name", "ring-residual").clone();
+    let (between, on) = (ring_rule(&plain_rules), ring_rule(&scan_rules));
+    eprintln!("ring-residual: plain {between}, scan {on}");
+    assert!(between["ap"].as_f64().unwrap() > 20.0, "{between}");
+    assert!(on["ap"].as_f64().unwrap() <= 2.0, "{on}");
+    assert!(on["auroc"].as_f64().unwrap() <= 60.0, "{on}");
 }

@@ -9,7 +9,8 @@ use std::sync::Arc;
 use rand_chacha::ChaCha8Rng;
 
 use crate::effects::{
-    AzimuthJitter, IntensityResponse, RangeNoise, RayDrop, ScanEffects, SensorEffects,
+    AzimuthJitter, IntensityResponse, RangeNoise, RayDrop, RingElevation, ScanEffects,
+    SensorEffects,
 };
 use crate::error::{Error, Result};
 use crate::io::{Label, Point};
@@ -228,6 +229,12 @@ impl Workspace {
                 self.effects = effects(self.sensor.as_ref())?;
                 self.firing = (self.sensor.as_ref())
                     .and_then(|s| FiringSlots::of(s, points, ctx.rules.radius_m));
+                // The image's rows are not the rings: with effects, its points go on the beams
+                // of the rings they are written in (a firing-order scan's already take its
+                // firings' beams).
+                if let (Some(e), Some(s), None) = (&mut self.effects, &self.sensor, &self.firing) {
+                    e.on_rings = Some(RingElevation::estimate(points, s));
+                }
                 let layer = self.range_image.as_mut().expect("just made");
                 layer.reset(self.firing.is_some());
                 Layer::RangeImage {
@@ -476,6 +483,9 @@ fn reproject_and_shade(
                     let mut noisy = add_range_noise(shaded, &beams, &e.range_noise, radius, rng);
                     if layer.emits_at_model_azimuths() {
                         jitter_azimuths(&mut noisy, &e.azimuth_jitter, rng);
+                        if let Some(rings) = &e.on_rings {
+                            put_on_rings(&mut noisy, rings, rng);
+                        }
                     }
                     drop_rays(noisy, &e.ray_drop, ctx.rules.min_visible_points, rng)
                 }
@@ -495,6 +505,15 @@ fn jitter_azimuths(shaded: &mut ShadedObject, jitter: &AzimuthJitter, rng: &mut 
         let (x, y) = (p[0] as f64, p[1] as f64);
         p[0] = (x * c - y * s) as f32;
         p[1] = (x * s + y * c) as f32;
+    }
+}
+
+/// Each object point put on the beam of the ring it is written in (`effects::RingElevation`),
+/// at its range and azimuth as the sensor saw it, one draw per point in emission order.
+fn put_on_rings(shaded: &mut ShadedObject, rings: &RingElevation, rng: &mut ChaCha8Rng) {
+    for (p, &ring) in shaded.points.iter_mut().zip(&shaded.rings) {
+        let q = rings.put_on_ring(p, ring as usize, rng);
+        p[..3].copy_from_slice(&q);
     }
 }
 
