@@ -2,7 +2,7 @@
 //! §5b): inserted objects as imperfect as the real surfaces around them. The paper's mode
 //! (`none`, the default) leaves objects perfect; its outputs are unchanged by this module.
 //!
-//! Three effects so far. **Range noise per ring.** On the scan's own locally planar surfaces
+//! Five effects. **Range noise per ring.** On the scan's own locally planar surfaces
 //! (the ground classes the split allows objects on), three consecutive returns of a ring,
 //! each within 1.5 native steps of the next, give the second difference of their ranges,
 //! e = r_b − (r_a + r_c) / 2. On a plane seen along a ring the ranges' own curvature is far
@@ -25,6 +25,10 @@
 //! **Firing-azimuth jitter** (`AzimuthJitter`): how far a ring's returns stray in azimuth from
 //! an even step, from the second differences of its azimuths; object points whose azimuths are
 //! a model's (the range image's even columns) are turned about the sensor's axis by as much.
+//!
+//! **Ring elevation** (`RingElevation`): the range image's even rows are not the rings; its
+//! object points are put on the beam of the ring they are written in, off it by as much as the
+//! ring's own returns stray.
 
 use crate::io::{Label, Point};
 use crate::rings::{median, RingSource, SensorEstimate};

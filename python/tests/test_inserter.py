@@ -47,11 +47,12 @@ def test_a_scan_key_gives_the_bytes_generate_writes(demo, tmp_path, mode):
     assert objects > 0
 
 
-def test_sensor_effects_and_a_mesh_list_give_the_bytes_generate_writes(demo, tmp_path):
+@pytest.mark.parametrize("sampling,effects", [("raycast-moving", "scan"), ("range-image", "scan-objects")])
+def test_sensor_effects_and_a_mesh_list_give_the_bytes_generate_writes(demo, tmp_path, sampling, effects):
     out = tmp_path / "ood"
-    lidar_ood.generate("semantickitti-ood", "single", demo / "base", demo / "modelnet", out, seed=3, jobs=2, sampling="raycast-moving", sensor_effects="scan")
+    lidar_ood.generate("semantickitti-ood", "single", demo / "base", demo / "modelnet", out, seed=3, jobs=2, sampling=sampling, sensor_effects=effects)
     meshes = sorted(str(p) for p in (demo / "modelnet").rglob("*.off"))[::-1]
-    inserter = lidar_ood.Inserter("semantickitti-ood", "single", meshes, seed=3, sampling="raycast-moving", sensor_effects="scan")
+    inserter = lidar_ood.Inserter("semantickitti-ood", "single", meshes, seed=3, sampling=sampling, sensor_effects=effects)
     for sid, points, labels in base_scans(demo / "base"):
         got = inserter.insert(points, labels, scan=f"08/{sid}")
         assert got["points"].tobytes() == (out / "sequences" / "08" / "velodyne" / f"{sid}.bin").read_bytes(), sid
