@@ -180,7 +180,7 @@ pub struct RayDrop {
 pub struct HoleRuns {
     pub start: f64,
     pub lengths: Vec<u32>,
-    /// The returns and holes they were read from.
+    /// The pairs of consecutive returns they were read from.
     pub returns: usize,
 }
 

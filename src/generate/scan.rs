@@ -47,7 +47,7 @@ pub struct Context<'a> {
     pub projection: Projection,
     pub sampling: SamplingMode,
     pub sensor_effects: SensorEffects,
-    /// The labels whose objects `--sensor-effects scan` reads the response on.
+    /// The labels whose objects `--sensor-effects scan-objects` reads the response on.
     pub real_objects: &'a RealObjects,
     pub anomaly_label: u16,
 }
@@ -207,14 +207,17 @@ impl Workspace {
             if !wanted {
                 return Ok(None);
             }
+            let option = ctx.sensor_effects.as_str();
             let sensor = sensor.ok_or_else(|| {
-                Error::usage("--sensor-effects scan: the scan's rings cannot be estimated")
+                Error::usage(format!(
+                    "--sensor-effects {option}: the scan's rings cannot be estimated"
+                ))
             })?;
             let ground = |l: u16| ctx.surfaces.contains(Label::new(l, 0));
             let real_object = |l: u16| on_objects && ctx.real_objects.contains(l);
             ScanEffects::estimate(points, labels, sensor, ground, real_object)
                 .map(Some)
-                .map_err(|why| Error::usage(format!("--sensor-effects scan: {why}")))
+                .map_err(|why| Error::usage(format!("--sensor-effects {option}: {why}")))
         };
         let (angles, samples) = (&mut self.angles, &mut self.samples);
         let layer = match ctx.sampling {
@@ -519,7 +522,8 @@ fn put_on_rings(shaded: &mut ShadedObject, rings: &RingElevation, rng: &mut ChaC
 
 /// Each object point lost with its ring's drop rate (`effects::RayDrop`), one draw per point
 /// in emission order, or (`scan-objects`) in holes of the real objects' sizes, opened at their
-/// rate; a drop that would leave the object fewer than `min_visible` points is not taken. The scan points behind a dropped point stay removed: the beam hit the object.
+/// rate; a drop that would leave the object fewer than `min_visible` points is not taken. The
+/// scan points behind a dropped point stay removed: the beam hit the object.
 fn drop_rays(
     shaded: ShadedObject,
     drop: &RayDrop,
