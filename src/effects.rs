@@ -680,46 +680,47 @@ impl Turns {
     }
 }
 
-/// How a scan's returns lie on its rings: each ring's beam model, seen from where the sensor
-/// was when the sweep's motion explains the rings (el = θ + h / R, `rings::SweepMotion`), from
-/// the origin otherwise (el = θ + asin(h / R)), and how far the ring's returns stray from it in
-/// elevation (σ = 1.4826 MAD of their signed residuals, 2.5 m out or more, about 256 returns
-/// a ring evenly over the scan). The paper's range
-/// image re-projects an object point at its row's centre, between the rings; with effects it is
-/// put on the beam of the ring it is written in, as the sensor would have seen it
-/// (`put_on_ring`).
 /// Returns per ring the spread of a ring's elevations is read from (about).
 const SPREAD_SAMPLES: usize = 256;
 
+/// How a scan's returns lie on its rings: each ring's beam model, seen from where the sensor
+/// was when the sweep's motion explains the rings (el = θ + h / R, `rings::SweepMotion`), from
+/// the origin otherwise (`Ring::elevation_at`), and how far the ring's returns stray from it in
+/// elevation (σ = 1.4826 MAD of their signed residuals, 2.5 m out or more, about
+/// `SPREAD_SAMPLES` returns a ring evenly over the scan). The paper's range image re-projects
+/// an object point at its row's centre, between the rings; with effects it is put on the beam
+/// of the ring it is written in, as the sensor would have seen it (`put_on_ring`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RingElevation {
-    motion: Option<crate::rings::SweepMotion>,
-    /// Per ring: θ (rad), h (m).
-    model: Vec<[f64; 2]>,
+    model: RingModel,
     /// Per ring: σ of its returns' elevations about the model, rad.
     pub sigma_rad: Vec<f64>,
+}
+
+/// The rings' beams, as the moving sensor had them or as the still one has them.
+#[derive(Debug, Clone, PartialEq)]
+enum RingModel {
+    Moving(crate::rings::SweepMotion),
+    Still(Vec<crate::rings::Ring>),
 }
 
 impl RingElevation {
     /// The rings of `sensor` on the scan's `points`, with the sweep's motion when it explains
     /// them.
     pub fn estimate(points: &[Point], sensor: &SensorEstimate) -> Self {
-        let motion = crate::rings::sweep_motion(points, sensor).filter(|m| m.explains_the_rings());
-        let model = match &motion {
-            Some(m) => m.rings.clone(),
-            None => (sensor.rings.iter())
-                .map(|r| [r.elevation_deg.to_radians(), r.vertical_offset_m])
-                .collect(),
+        let model = match crate::rings::sweep_motion(points, sensor) {
+            Some(m) if m.explains_the_rings() => RingModel::Moving(m),
+            _ => RingModel::Still(sensor.rings.clone()),
         };
         let mut ring = RingElevation {
-            motion,
             model,
             sigma_rad: Vec::new(),
         };
         // Each ring's spread from up to about `SPREAD_SAMPLES` of its returns, evenly over the
         // scan (seeing a point from the moving sensor takes a few steps).
-        let stride = (points.len() / (SPREAD_SAMPLES * ring.model.len()).max(1)).max(1);
-        let mut residuals: Vec<Vec<f64>> = vec![Vec::new(); ring.model.len()];
+        let rings = sensor.rings.len();
+        let stride = (points.len() / (SPREAD_SAMPLES * rings).max(1)).max(1);
+        let mut residuals: Vec<Vec<f64>> = vec![Vec::new(); rings];
         for (p, &k) in points.iter().zip(&sensor.ring_of).step_by(stride) {
             if range_m(p) < MIN_RANGE_M {
                 continue;
@@ -734,9 +735,9 @@ impl RingElevation {
     /// A point as the sensor saw it: where the sensor was (x, y), its range, elevation and
     /// azimuth from there (rad).
     fn seen(&self, p: &Point) -> ([f64; 2], f64, f64, f64) {
-        let q = match &self.motion {
-            Some(m) => m.seen_from_sensor(p),
-            None => *p,
+        let q = match &self.model {
+            RingModel::Moving(m) => m.seen_from_sensor(p),
+            RingModel::Still(_) => *p,
         };
         let o = [(p[0] - q[0]) as f64, (p[1] - q[1]) as f64];
         let (x, y, z) = (q[0] as f64, q[1] as f64, q[2] as f64);
@@ -747,10 +748,12 @@ impl RingElevation {
 
     /// Ring `k`'s beam elevation at range `r` from where the sensor was, rad.
     fn elevation(&self, k: usize, r: f64) -> f64 {
-        let [theta, h] = self.model[k];
-        match self.motion {
-            Some(_) => theta + h / r,
-            None => theta + crate::math::asin((h / r).clamp(-1.0, 1.0)),
+        match &self.model {
+            RingModel::Moving(m) => {
+                let [theta, h] = m.rings[k];
+                theta + h / r
+            }
+            RingModel::Still(rings) => rings[k].elevation_at(r).to_radians(),
         }
     }
 
@@ -921,7 +924,10 @@ mod tests {
         let (points, _) = synthetic_scan(&profile, 0, 1).unwrap();
         let sensor = crate::rings::estimate(&points).unwrap();
         let on = RingElevation::estimate(&points, &sensor);
-        assert!(on.motion.is_none(), "the synthetic sensor stands still");
+        assert!(
+            matches!(on.model, RingModel::Still(_)),
+            "the synthetic sensor stands still"
+        );
         let mut sigma = on.sigma_rad.clone();
         assert!(median(&mut sigma).unwrap().to_degrees() < 1e-3, "{sigma:?}");
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);

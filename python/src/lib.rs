@@ -449,16 +449,12 @@ fn label_words(obj: &Bound<'_, PyAny>) -> PyResult<Vec<lidar_ood::io::Label>> {
     })
 }
 
-/// `sensor_effects=`: None or "none" (the paper's), "scan" or "scan-objects".
+/// `sensor_effects=`: None (the paper's, as "none"), or the CLI's `--sensor-effects` value.
 fn parse_effects(s: Option<&str>) -> PyResult<lidar_ood::effects::SensorEffects> {
-    match s {
-        None | Some("none") => Ok(lidar_ood::effects::SensorEffects::None),
-        Some("scan") => Ok(lidar_ood::effects::SensorEffects::Scan),
-        Some("scan-objects") => Ok(lidar_ood::effects::SensorEffects::ScanObjects),
-        Some(other) => Err(value_error(format!(
-            "sensor_effects: expected None, \"none\", \"scan\" or \"scan-objects\", got {other:?}"
-        ))),
-    }
+    s.map_or(Ok(lidar_ood::effects::SensorEffects::None), |s| {
+        s.parse()
+            .map_err(|e: String| value_error(format!("sensor_effects: {e}")))
+    })
 }
 
 /// Where an inserter's meshes come from: a ModelNet tree, or a list of mesh files.
