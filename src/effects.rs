@@ -19,8 +19,8 @@
 //!
 //! **Ray drop** (`RayDrop`): how often a ring's laser fires at a surface and gets nothing back,
 //! from the holes in the scan's own surfaces; object points are lost at that rate. With
-//! `scan-objects` the intensity response and the holes (`HoleRuns`, in runs) are read on the
-//! scan's real objects instead.
+//! `scan-objects` the intensity response and the holes (`HoleRuns`, ring by ring) are read on
+//! the scan's real objects instead.
 //!
 //! **Firing-azimuth jitter** (`AzimuthJitter`): how far a ring's returns stray in azimuth from
 //! an even step, from the second differences of its azimuths; object points whose azimuths are
@@ -134,8 +134,9 @@ impl ScanEffects {
                     ResponseSource::Surfaces,
                 ),
             };
-        // `scan-objects`: the real objects' holes, in their runs (a window; the same share lost
-        // firing by firing would riddle the objects with single holes); else the surfaces'.
+        // `scan-objects`: the real objects' holes, ring by ring (a window, a dark panel: the
+        // same share lost firing by firing would riddle the objects with single holes); else
+        // the surfaces'.
         let mut ray_drop = RayDrop::estimate_on(points, sensor, &turns);
         if response_source == ResponseSource::RealObjects {
             ray_drop.runs = HoleRuns::estimate_on(points, sensor, &turns, &object_of);
@@ -166,28 +167,111 @@ const DROP_RANGE_M: f64 = 50.0;
 #[derive(Debug, Clone, PartialEq)]
 pub struct RayDrop {
     pub rate: Vec<f64>,
-    /// `scan-objects`: the holes of the scan's real objects, which come in runs (a window, a
-    /// dark panel); None: each firing is lost on its own at its ring's rate.
+    /// `scan-objects`: the holes of the scan's real objects, ring by ring (a window, a dark
+    /// panel); None: each firing is lost on its own at its ring's rate.
     pub runs: Option<HoleRuns>,
 }
 
-/// How a scan's real objects lose firings: between two consecutive returns of a ring of one
-/// object (both 2.5-50 m out), a gap of k native steps (rounded, k ≥ 2) is one hole of k − 1
-/// lost firings. A firing that returns from an object opens a hole with probability `start`
-/// (holes over those returns), and the hole takes as many firings as one of `lengths` (the
-/// holes' sizes, sorted), drawn uniformly.
+/// How a scan's real objects lose firings, ring by ring: each run of consecutive returns of
+/// one object along a ring (2.5-50 m out), as the firings it spans and its holes (a gap of k
+/// native steps, rounded, k ≥ 2, lost k − 1 firings). A window or a dark panel is a share of
+/// an object's side, so an inserted object's ring takes one real run's holes, at the same
+/// places along it relative to its length (`RealRun::lost_of`). Read per range bin
+/// (`RESPONSE_RANGES_M`, by the run's middle return); a bin of fewer than `MIN_BIN_RUNS` runs
+/// takes every bin's.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HoleRuns {
-    pub start: f64,
-    pub lengths: Vec<u32>,
-    /// The pairs of consecutive returns they were read from.
-    pub returns: usize,
+    pub bins: Vec<RealRuns>,
+    /// Every range bin's runs together.
+    pub all: RealRuns,
+}
+
+/// A range bin's runs, drawn in proportion to the firings they span (as a firing of the real
+/// objects would be).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RealRuns {
+    pub runs: Vec<RealRun>,
+    /// Firings of the runs up to and including each.
+    cumulative: Vec<u64>,
+}
+
+/// One real object's run of returns on a ring.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RealRun {
+    /// Firings from its first return (firing 0) to its last, both included.
+    pub firings: u32,
+    /// Its holes: (first lost firing, lost firings).
+    pub holes: Vec<(u32, u32)>,
+}
+
+/// Fewer runs than this in a range bin and it takes every bin's.
+const MIN_BIN_RUNS: usize = 20;
+
+impl RealRun {
+    /// Which of `m` points along an inserted object's ring fall in this run's holes, the run
+    /// stretched over them: firing f of the run lies at (f / (firings − 1)), point k at
+    /// k / (m − 1), and a hole takes the points within half a firing of its own. The first
+    /// and last points stay (a hole lies between two returns), and the share lost is the
+    /// run's, whatever m.
+    pub fn lost_of(&self, m: usize) -> Vec<bool> {
+        let mut lost = vec![false; m];
+        if m < 3 || self.firings < 3 {
+            return lost;
+        }
+        let (n, m1) = ((self.firings - 1) as f64, (m - 1) as f64);
+        for &(first, len) in &self.holes {
+            let lo = ((first as f64 - 0.5) / n * m1).ceil().max(1.0) as usize;
+            let hi = (((first + len) as f64 - 0.5) / n * m1).ceil() as usize;
+            for l in lost.iter_mut().take(hi.min(m - 1)).skip(lo) {
+                *l = true;
+            }
+        }
+        lost
+    }
+}
+
+impl RealRuns {
+    pub fn new(runs: Vec<RealRun>) -> Self {
+        let cumulative = (runs.iter())
+            .scan(0u64, |sum, r| {
+                *sum += r.firings as u64;
+                Some(*sum)
+            })
+            .collect();
+        RealRuns { runs, cumulative }
+    }
+
+    /// One run, in proportion to its firings (one draw).
+    pub fn draw(&self, rng: &mut impl rand::Rng) -> Option<&RealRun> {
+        let total = *self.cumulative.last()?;
+        let u = rng.random::<f64>() * total as f64;
+        let k = self.cumulative.partition_point(|&c| c as f64 <= u);
+        self.runs.get(k.min(self.runs.len() - 1))
+    }
+
+    /// The share of firings lost: lost over the firings the runs span.
+    pub fn rate(&self) -> f64 {
+        let lost: u64 = (self.runs.iter())
+            .flat_map(|r| &r.holes)
+            .map(|&(_, l)| l as u64)
+            .sum();
+        lost as f64 / self.cumulative.last().copied().unwrap_or(0).max(1) as f64
+    }
+
+    /// The holes' sizes, sorted.
+    pub fn hole_sizes(&self) -> Vec<u32> {
+        let mut v: Vec<u32> = (self.runs.iter())
+            .flat_map(|r| r.holes.iter().map(|&(_, l)| l))
+            .collect();
+        v.sort_unstable();
+        v
+    }
 }
 
 impl HoleRuns {
-    /// The holes of the objects of `object_of` along the rings; None with fewer than
-    /// `MIN_OBJECT_RETURNS` returns, or a scan stored firing by firing (its no-returns are
-    /// points of their own).
+    /// The runs of the objects of `object_of` along the rings; None with fewer than
+    /// `MIN_OBJECT_RETURNS` returns in runs, or a scan stored firing by firing (its no-returns
+    /// are points of their own).
     fn estimate_on(
         points: &[Point],
         sensor: &SensorEstimate,
@@ -197,41 +281,65 @@ impl HoleRuns {
         if sensor.source == RingSource::FiringOrder {
             return None;
         }
-        let within = |i: usize| (MIN_RANGE_M..=DROP_RANGE_M).contains(&range_m(&points[i]));
-        let (mut returns, mut lengths) = (0usize, Vec::new());
+        let within = |i: u32| (MIN_RANGE_M..=DROP_RANGE_M).contains(&range_m(&points[i as usize]));
+        let mut bins: Vec<Vec<RealRun>> = vec![Vec::new(); RESPONSE_RANGES_M.len()];
+        let mut returns = 0;
         for (k, m) in turns.members.iter().enumerate() {
             let step = sensor.rings[k].azimuth_step_deg;
-            for w in m.windows(2) {
-                let (a, b) = (w[0] as usize, w[1] as usize);
-                if object_of[a].is_none()
-                    || object_of[a] != object_of[b]
-                    || !within(a)
-                    || !within(b)
-                {
-                    continue;
+            // Runs: maximal stretches of the ring's returns of one object, all within range.
+            let mut from = 0;
+            while from < m.len() {
+                let object = object_of[m[from] as usize];
+                let mut to = from + 1;
+                if object.is_some() && within(m[from]) {
+                    while to < m.len() && object_of[m[to] as usize] == object && within(m[to]) {
+                        to += 1;
+                    }
                 }
-                returns += 1;
-                let gap = turns.gap_deg(w[0], w[1]) / step;
-                if gap > NEIGHBOUR_STEPS {
-                    lengths.push((gap.round() as u32).saturating_sub(1).max(1));
+                let run = &m[from..to];
+                if object.is_some() && run.len() >= 2 {
+                    let (mut firing, mut holes) = (0u32, Vec::new());
+                    for w in run.windows(2) {
+                        let steps = turns.gap_deg(w[0], w[1]) / step;
+                        let gap = if steps > NEIGHBOUR_STEPS {
+                            (steps.round() as u32).max(2)
+                        } else {
+                            1
+                        };
+                        if gap > 1 {
+                            holes.push((firing + 1, gap - 1));
+                        }
+                        firing += gap;
+                    }
+                    returns += run.len();
+                    let middle = &points[run[run.len() / 2] as usize];
+                    bins[range_bin(range_m(middle))].push(RealRun {
+                        firings: firing + 1,
+                        holes,
+                    });
                 }
+                from = to;
             }
         }
         if returns < MIN_OBJECT_RETURNS {
             return None;
         }
-        lengths.sort_unstable();
-        Some(HoleRuns {
-            start: lengths.len() as f64 / returns as f64,
-            lengths,
-            returns,
-        })
+        let all = RealRuns::new(bins.concat());
+        let bins = (bins.into_iter())
+            .map(|runs| {
+                if runs.len() >= MIN_BIN_RUNS {
+                    RealRuns::new(runs)
+                } else {
+                    all.clone()
+                }
+            })
+            .collect();
+        Some(HoleRuns { bins, all })
     }
 
-    /// The share of firings lost: lost over returns and lost.
-    pub fn rate(&self) -> f64 {
-        let lost: u64 = self.lengths.iter().map(|&l| l as u64).sum();
-        lost as f64 / (self.returns as u64 + lost).max(1) as f64
+    /// The runs of the range bin of a return `range_m` out.
+    pub fn at(&self, range_m: f64) -> &RealRuns {
+        &self.bins[range_bin(range_m)]
     }
 }
 
@@ -893,18 +1001,14 @@ mod tests {
             );
         }
         // Their holes: the synthetic sensor loses 4 % of its firings, each on its own.
-        let runs = e.ray_drop.runs.as_ref().expect("read on the cars");
+        let runs = &e.ray_drop.runs.as_ref().expect("read on the cars").all;
         assert!(
             (0.02..=0.07).contains(&runs.rate()),
             "car drop {}",
             runs.rate()
         );
-        assert_eq!(
-            runs.lengths[runs.lengths.len() / 2],
-            1,
-            "{:?}",
-            runs.lengths
-        );
+        let sizes = runs.hole_sizes();
+        assert_eq!(sizes[sizes.len() / 2], 1, "{sizes:?}");
         // Without real objects the scan's (zeroed) surfaces give it.
         let objects = e.intensity;
         let e = ScanEffects::estimate(&points, &labels, &sensor, ground, |_| false).unwrap();

@@ -144,6 +144,10 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
     );
     assert!(cue(&c, "return-rate", "inserted_median") < cue(&b, "return-rate", "inserted_median"));
     assert!(cue(&c, "return-rate", "auroc") < cue(&b, "return-rate", "auroc"));
+    // Each ring takes a real ring's holes stretched over it: 0.66 here, where the real holes
+    // at their size in firings (a car's windows, which seldom fit on a chair) gave 0.74-0.84
+    // on the README's 30 scans.
+    assert!(cue(&c, "return-rate", "auroc") <= 0.72);
     for k in ["zero-share", "intensity-cv"] {
         eprintln!(
             "{k}: scan {:.3} (AUROC {:.2}), scan-objects {:.3} (AUROC {:.2}), real {:.3}",

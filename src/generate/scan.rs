@@ -9,7 +9,7 @@ use std::sync::Arc;
 use rand_chacha::ChaCha8Rng;
 
 use crate::effects::{
-    AzimuthJitter, IntensityResponse, RangeNoise, RayDrop, RingElevation, ScanEffects,
+    AzimuthJitter, HoleRuns, IntensityResponse, RangeNoise, RayDrop, RingElevation, ScanEffects,
     SensorEffects,
 };
 use crate::error::{Error, Result};
@@ -522,8 +522,8 @@ fn put_on_rings(shaded: &mut ShadedObject, rings: &RingElevation, rng: &mut ChaC
 
 /// Each object point lost with its ring's drop rate (`effects::RayDrop`), one draw per point
 /// in emission order, or (`scan-objects`) in holes of the real objects' sizes, opened at their
-/// rate; a drop that would leave the object fewer than `min_visible` points is not taken. The
-/// scan points behind a dropped point stay removed: the beam hit the object.
+/// rate (`lost_in_holes`); a drop that would leave the object fewer than `min_visible` points
+/// is not taken. The scan points behind a dropped point stay removed: the beam hit the object.
 fn drop_rays(
     shaded: ShadedObject,
     drop: &RayDrop,
@@ -531,32 +531,21 @@ fn drop_rays(
     rng: &mut ChaCha8Rng,
 ) -> ShadedObject {
     use rand::Rng;
-    let n = shaded.points.len();
-    let (mut keep, mut kept) = (Vec::with_capacity(n), 0);
-    // The open hole (`scan-objects`): its ring, and how many more firings it takes.
-    let mut hole: (u16, u32) = (0, 0);
-    for (j, &ring) in shaded.rings.iter().enumerate() {
-        let lost = match &drop.runs {
-            None => rng.random::<f64>() < drop.rate.get(ring as usize).copied().unwrap_or(0.0),
-            // Points of a ring are emitted along its turn: a hole takes the next ones.
-            Some(_) if hole.1 > 0 && hole.0 == ring => {
-                hole.1 -= 1;
-                true
-            }
-            Some(runs) => {
-                hole.1 = 0;
-                let opens = rng.random::<f64>() < runs.start && !runs.lengths.is_empty();
-                if opens {
-                    let size = runs.lengths[rng.random_range(0..runs.lengths.len())];
-                    hole = (ring, size - 1);
-                }
-                opens
-            }
-        };
-        let k = !lost || kept + (n - j - 1) < min_visible;
-        kept += usize::from(k);
-        keep.push(k);
-    }
+    let lost: Vec<bool> = match &drop.runs {
+        None => (shaded.rings.iter())
+            .map(|&ring| rng.random::<f64>() < drop.rate.get(ring as usize).copied().unwrap_or(0.0))
+            .collect(),
+        Some(runs) => lost_in_holes(&shaded, runs, rng),
+    };
+    let n = lost.len();
+    let mut kept = 0;
+    let keep: Vec<bool> = (lost.iter().enumerate())
+        .map(|(j, &l)| {
+            let k = !l || kept + (n - j - 1) < min_visible;
+            kept += usize::from(k);
+            k
+        })
+        .collect();
     fn only_kept<T: Copy>(v: &[T], keep: &[bool]) -> Vec<T> {
         (v.iter().zip(keep))
             .filter(|(_, &k)| k)
@@ -568,6 +557,53 @@ fn drop_rays(
         rings: only_kept(&shaded.rings, &keep),
         replaces: shaded.replaces.as_deref().map(|r| only_kept(r, &keep)),
     }
+}
+
+/// `scan-objects`: which object points fall in a hole. Each ring of the object, its points
+/// along its turn (by azimuth, the short way round), takes the holes of one run of the real
+/// objects of its range bin (by its middle point; one draw a ring), stretched over it
+/// (`effects::RealRun::lost_of`).
+fn lost_in_holes(shaded: &ShadedObject, runs: &HoleRuns, rng: &mut ChaCha8Rng) -> Vec<bool> {
+    let mut lost = vec![false; shaded.points.len()];
+    for turn in along_rings(shaded) {
+        let p = &shaded.points[turn[turn.len() / 2]];
+        let range = hypot(hypot(p[0] as f64, p[1] as f64), p[2] as f64);
+        if let Some(run) = runs.at(range).draw(rng) {
+            for (&i, l) in turn.iter().zip(run.lost_of(turn.len())) {
+                lost[i] = l;
+            }
+        }
+    }
+    lost
+}
+
+/// The object's points ring by ring (ascending), each ring's along its turn: by azimuth,
+/// starting after the widest gap between them (the short way round the ±180° seam; of equal
+/// gaps the last, so a turn that does not cross the seam starts at its smallest azimuth);
+/// ties in emission order.
+fn along_rings(shaded: &ShadedObject) -> Vec<Vec<usize>> {
+    let mut by_ring: std::collections::BTreeMap<u16, Vec<(f64, usize)>> = Default::default();
+    for (i, (p, &ring)) in shaded.points.iter().zip(&shaded.rings).enumerate() {
+        let az = crate::math::atan2(p[1] as f64, p[0] as f64).to_degrees();
+        by_ring.entry(ring).or_default().push((az, i));
+    }
+    (by_ring.into_values())
+        .map(|mut turn| {
+            turn.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            let widest = (0..turn.len())
+                .max_by(|&a, &b| {
+                    let gap = |k: usize| {
+                        let next = turn[(k + 1) % turn.len()].0;
+                        (next - turn[k].0).rem_euclid(360.0)
+                    };
+                    gap(a).total_cmp(&gap(b)).then(a.cmp(&b))
+                })
+                .unwrap_or(0);
+            let len = turn.len().max(1);
+            turn.rotate_left((widest + 1) % len);
+            turn.into_iter().map(|(_, i)| i).collect()
+        })
+        .collect()
 }
 
 /// An object's points on their beams (§4 emission), shaded (§5).
@@ -675,7 +711,7 @@ fn record_objects(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::effects::{HoleRuns, RayDrop};
+    use crate::effects::{RealRun, RealRuns};
     use rand::SeedableRng;
 
     fn object(rings: &[u16]) -> ShadedObject {
@@ -688,56 +724,74 @@ mod tests {
         }
     }
 
-    /// Holes opened at `start`, each of `size` firings.
-    fn holes(start: f64, size: u32) -> RayDrop {
+    /// Every ring of the real objects `firings` long with one hole of `len` at `first`.
+    fn holes(firings: u32, first: u32, len: u32) -> RayDrop {
+        let run = RealRun {
+            firings,
+            holes: vec![(first, len)],
+        };
+        let runs = RealRuns::new(vec![run]);
         RayDrop {
             rate: Vec::new(),
             runs: Some(HoleRuns {
-                start,
-                lengths: vec![size],
-                returns: 1000,
+                bins: vec![runs.clone(); 4],
+                all: runs,
             }),
         }
     }
 
-    /// `scan-objects`: holes open at the real objects' rate and take as many firings of the
-    /// ring as a real hole did, never running on into the next ring; the object keeps its
-    /// `min_visible` points.
+    /// `scan-objects`: each ring of an object takes a real run's holes, stretched over it: the
+    /// same share lost, at the same place along it, never its first or last point; the object
+    /// keeps its `min_visible` points.
     #[test]
-    fn holes_come_in_runs_of_the_real_objects_sizes_within_a_ring() {
+    fn a_ring_takes_a_real_runs_holes_stretched_over_it() {
+        // Four rings of 101 points; the real run: 51 firings, 10 lost from firing 20 (at
+        // 0.39-0.59 of its length): points 39-58 of each ring.
         let rings: Vec<u16> = (0..4u16)
-            .flat_map(|r| std::iter::repeat_n(r, 500))
+            .flat_map(|r| std::iter::repeat_n(r, 101))
             .collect();
-        let drop = holes(0.05, 4);
         let mut rng = ChaCha8Rng::seed_from_u64(5);
-        let kept = drop_rays(object(&rings), &drop, 10, &mut rng);
+        let kept = drop_rays(object(&rings), &holes(51, 20, 10), 10, &mut rng);
         let kept_at: Vec<usize> = kept.points.iter().map(|p| p[0] as usize).collect();
-        // The lost points, as runs of consecutive emissions.
-        let mut lost_runs: Vec<(usize, usize)> = Vec::new();
-        let mut next = 0;
-        for &i in kept_at.iter().chain(std::iter::once(&rings.len())) {
-            if i > next {
-                lost_runs.push((next, i - next));
-            }
-            next = i + 1;
-        }
-        for &(from, len) in &lost_runs {
-            let ring = rings[from];
-            // A run is one hole of 4 or back-to-back holes, cut where its ring ends.
-            let ring_end = (ring as usize + 1) * 500;
-            assert!(len % 4 == 0 || from + len == ring_end, "run {from}+{len}");
-            assert!(rings[from..from + len].iter().all(|&r| r == ring));
-        }
-        // Each point outside a hole opens one with 0.05: 4 p / (1 + 3 p) of them are lost.
-        let share = 1.0 - kept_at.len() as f64 / rings.len() as f64;
-        let expected = 0.2 / 1.15;
-        assert!(
-            (share - expected).abs() < 0.04,
-            "lost {share}, expected {expected}"
-        );
+        let expected: Vec<usize> = (0..404)
+            .filter(|i| !(39..59).contains(&(i % 101)))
+            .collect();
+        assert_eq!(kept_at, expected);
+        // A ring of 11 points: 2 lost (the share, 10 / 50 of the gaps), one of 3 none of its
+        // ends.
+        let run = RealRun {
+            firings: 51,
+            holes: vec![(20, 10)],
+        };
+        let lost = run.lost_of(11);
+        assert_eq!(lost.iter().filter(|&&l| l).count(), 2, "{lost:?}");
+        assert!(!lost[0] && !lost[10]);
+        let edge = RealRun {
+            firings: 5,
+            holes: vec![(1, 3)],
+        };
+        assert_eq!(edge.lost_of(3), vec![false, true, false]);
+        assert_eq!(edge.lost_of(2), vec![false, false]);
         // Holes everywhere: the object still keeps its floor.
-        let all = holes(1.0, 3);
-        let kept = drop_rays(object(&[0; 40]), &all, 10, &mut rng);
+        let kept = drop_rays(object(&[0; 40]), &holes(40, 1, 38), 10, &mut rng);
         assert_eq!(kept.points.len(), 10);
+    }
+
+    /// A ring's points are walked along its turn, whatever their emission order: the short way
+    /// round the ±180° seam, from the widest gap.
+    #[test]
+    fn a_rings_turn_is_read_by_azimuth_the_short_way_round_the_seam() {
+        let at = |deg: f64| {
+            let (s, c) = deg.to_radians().sin_cos();
+            [10.0 * c as f32, 10.0 * s as f32, 0.0, 0.0]
+        };
+        let shaded = ShadedObject {
+            points: [179.0, -179.5, 179.5, -179.0, 10.0, 12.0, 11.0]
+                .map(at)
+                .to_vec(),
+            rings: vec![3, 3, 3, 3, 1, 1, 1],
+            replaces: None,
+        };
+        assert_eq!(along_rings(&shaded), vec![vec![4, 6, 5], vec![0, 2, 1, 3]]);
     }
 }
