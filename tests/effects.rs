@@ -120,6 +120,30 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
     assert!(noise(&a, "inserted_median") < 0.2 * noise(&a, "real_median"));
     let ratio = noise(&b, "inserted_median") / noise(&b, "real_median");
     assert!((0.5..=1.5).contains(&ratio), "surface noise ratio {ratio}");
+    // Against the real surfaces at the same range, the issue's bound: 0.8-1.25x on the
+    // allowed ground the noise is read on, from 0.04x without effects (0.94x on the README's 30
+    // scans; 0.84x against every real label, vegetation's and terrain's roughness among them);
+    // and the ring residual to the moving sensor's rings (0.82x there, 0.79x on these 12: the
+    // bound here guards against a regression, the issue's 0.8 is met only on the 30).
+    let surface = |d: &Path| {
+        let f = lidar_ood::fidelity::measure(&base, d).unwrap();
+        let n = f.surface_noise_mm.unwrap();
+        let [real_ring, object_ring] = f.moving_residual_deg.unwrap();
+        (
+            n.objects / n.ground.unwrap(),
+            n.objects / n.every_label,
+            object_ring / real_ring,
+        )
+    };
+    let (plain_noise, _, _) = surface(&plain);
+    let (rough_noise, rough_all, rough_ring) = surface(&rough);
+    eprintln!(
+        "against the real surfaces: noise plain {plain_noise:.2}x, scan {rough_noise:.2}x \
+         (every label {rough_all:.2}x); ring residual scan {rough_ring:.2}x"
+    );
+    assert!(plain_noise < 0.2, "{plain_noise}");
+    assert!((0.8..=1.25).contains(&rough_noise), "{rough_noise}");
+    assert!((0.7..=1.25).contains(&rough_ring), "{rough_ring}");
     // The objects now read 0 sometimes, and vary more, as the scan's sensor does at their
     // level (still far from the real cars, which are darker: PROTOCOL.md §5b).
     let cue =

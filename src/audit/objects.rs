@@ -290,7 +290,7 @@ impl<'a> ScanView<'a> {
 }
 
 /// Distance of `b` from the line through `a` and `c`, m; None when they coincide.
-fn chord_distance(a: &Point, b: &Point, c: &Point) -> Option<f64> {
+pub(crate) fn chord_distance(a: &Point, b: &Point, c: &Point) -> Option<f64> {
     let v = |p: &Point, q: &Point| {
         [
             q[0] as f64 - p[0] as f64,
