@@ -28,7 +28,8 @@
 //!
 //! **Ring elevation** (`RingElevation`): the range image's even rows are not the rings; its
 //! object points are put on the beam of the ring they are written in, off it by as much as the
-//! ring's own returns stray.
+//! ring's own returns stray. With `scan-objects`, in every mode, also off it as the scan's real
+//! objects' returns are at that ring and range (the beams' fit is the ground's).
 
 use crate::io::{Label, Point};
 use crate::rings::{median, RingSource, SensorEstimate};
@@ -86,11 +87,20 @@ pub struct ScanEffects {
     pub intensity: IntensityResponse,
     pub ray_drop: RayDrop,
     pub azimuth_jitter: AzimuthJitter,
-    /// The rings' beams, for the range image's points (set by the range-image layer when the
-    /// scan is stored ring by ring; None otherwise).
+    /// The rings' beams, for the range image's points and (`scan-objects`) every mode's, off
+    /// them as the real objects' returns are (set by the layer when the scan is stored ring by
+    /// ring; None otherwise).
     pub on_rings: Option<RingElevation>,
     /// What the intensity response was read on.
     pub response_source: ResponseSource,
+}
+
+/// Each point's real object: its whole label (class and instance) when `real_object` takes its
+/// class.
+pub fn real_object_of(labels: &[Label], real_object: impl Fn(u16) -> bool) -> Vec<Option<u32>> {
+    (labels.iter())
+        .map(|l| real_object(l.semantic()).then_some(l.0))
+        .collect()
 }
 
 /// What a scan's intensity response was read on.
@@ -120,10 +130,7 @@ impl ScanEffects {
         let turns = Turns::of(points, sensor);
         let range_noise = RangeNoise::estimate_on(points, labels, sensor, &turns, ground)
             .ok_or("too little allowed ground on any ring to read the sensor's range noise from")?;
-        // Each point's real object: its whole label (class and instance) when its class is one.
-        let object_of: Vec<Option<u32>> = (labels.iter())
-            .map(|l| real_object(l.semantic()).then_some(l.0))
-            .collect();
+        let object_of = real_object_of(labels, real_object);
         let (intensity, response_source) =
             match IntensityResponse::estimate_on_objects(points, &object_of) {
                 Some(intensity) => (intensity, ResponseSource::RealObjects),
@@ -803,6 +810,22 @@ pub struct RingElevation {
     model: RingModel,
     /// Per ring: σ of its returns' elevations about the model, rad.
     pub sigma_rad: Vec<f64>,
+    /// `scan-objects`: per ring, per range bin (`OFFSET_RANGES_M`), how far the real objects'
+    /// returns lie off the model, rad (`on_real_objects`); empty: on the beam.
+    pub offset_rad: Vec<Vec<f64>>,
+}
+
+/// The range bins the real objects' offsets are read in: lower edges, m.
+const OFFSET_RANGES_M: [f64; 11] = [
+    2.5, 5.0, 7.5, 10.0, 12.5, 15.0, 20.0, 25.0, 30.0, 40.0, 50.0,
+];
+/// A (ring, range bin) of fewer real-object returns takes the range bin's offset over all rings.
+const MIN_OFFSET_RETURNS: usize = 30;
+
+fn offset_bin(r: f64) -> usize {
+    OFFSET_RANGES_M
+        .partition_point(|&e| e <= r)
+        .saturating_sub(1)
 }
 
 /// The rings' beams, as the moving sensor had them or as the still one has them.
@@ -816,13 +839,23 @@ impl RingElevation {
     /// The rings of `sensor` on the scan's `points`, with the sweep's motion when it explains
     /// them.
     pub fn estimate(points: &[Point], sensor: &SensorEstimate) -> Self {
-        let model = match crate::rings::sweep_motion(points, sensor) {
+        Self::with_motion(points, sensor, crate::rings::sweep_motion(points, sensor))
+    }
+
+    /// As `estimate`, with the sweep's motion already fitted (`rings::sweep_motion`).
+    pub fn with_motion(
+        points: &[Point],
+        sensor: &SensorEstimate,
+        motion: Option<crate::rings::SweepMotion>,
+    ) -> Self {
+        let model = match motion {
             Some(m) if m.explains_the_rings() => RingModel::Moving(m),
             _ => RingModel::Still(sensor.rings.clone()),
         };
         let mut ring = RingElevation {
             model,
             sigma_rad: Vec::new(),
+            offset_rad: Vec::new(),
         };
         // Each ring's spread from up to about `SPREAD_SAMPLES` of its returns, evenly over the
         // scan (seeing a point from the moving sensor takes a few steps).
@@ -838,6 +871,54 @@ impl RingElevation {
         }
         ring.sigma_rad = residuals.iter_mut().map(|v| mad_sigma(v)).collect();
         ring
+    }
+
+    /// The model fitted on the scan's returns, the ground's mostly, leaves an object's returns
+    /// off it: on the real KITTI scans a ring's car, building and pole returns lie 0.005-0.018°
+    /// off, one way at one range and the other at another, where the ground at the same ring
+    /// and range lies within 0.004°. `scan-objects` reads that offset per ring and range bin on
+    /// the real objects of the scan (`object_of`: each point's object, None for the rest): the
+    /// median signed residual of their returns 2.5 m out or more; a (ring, bin) of fewer than
+    /// `MIN_OFFSET_RETURNS` takes the bin's over all rings, a bin without one is on the beam.
+    pub fn on_real_objects(
+        mut self,
+        points: &[Point],
+        sensor: &SensorEstimate,
+        object_of: &[Option<u32>],
+    ) -> Self {
+        let (rings, bins) = (self.sigma_rad.len(), OFFSET_RANGES_M.len());
+        let mut by_cell: Vec<Vec<Vec<f64>>> = vec![vec![Vec::new(); bins]; rings];
+        for ((p, &k), o) in points.iter().zip(&sensor.ring_of).zip(object_of) {
+            if o.is_none() || range_m(p) < MIN_RANGE_M {
+                continue;
+            }
+            let (_, r, el, _) = self.seen(p);
+            by_cell[k as usize][offset_bin(r)].push(el - self.elevation(k as usize, r));
+        }
+        let by_bin: Vec<f64> = (0..bins)
+            .map(|b| {
+                let mut all: Vec<f64> = by_cell.iter().flat_map(|c| c[b].iter().copied()).collect();
+                if all.len() >= MIN_OFFSET_RETURNS {
+                    median(&mut all).unwrap_or(0.0)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        self.offset_rad = (by_cell.iter_mut())
+            .map(|cells| {
+                (cells.iter_mut().zip(&by_bin))
+                    .map(|(v, &fallback)| {
+                        if v.len() >= MIN_OFFSET_RETURNS {
+                            median(v).unwrap_or(fallback)
+                        } else {
+                            fallback
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
+        self
     }
 
     /// A point as the sensor saw it: where the sensor was (x, y), its range, elevation and
@@ -870,7 +951,10 @@ impl RingElevation {
     pub fn put_on_ring(&self, p: &Point, k: usize, rng: &mut impl rand::Rng) -> [f32; 3] {
         let (o, r, _, az) = self.seen(p);
         let sigma = self.sigma_rad.get(k).copied().unwrap_or(0.0);
-        let el = self.elevation(k, r) + crate::math::gaussian(rng, sigma);
+        let offset = (self.offset_rad.get(k))
+            .map(|o| o[offset_bin(r)])
+            .unwrap_or(0.0);
+        let el = self.elevation(k, r) + offset + crate::math::gaussian(rng, sigma);
         let ((se, ce), (sa, ca)) = (crate::math::sin_cos(el), crate::math::sin_cos(az));
         [
             (o[0] + r * ce * ca) as f32,
@@ -1059,6 +1143,66 @@ mod tests {
                 "it moved onto the ring"
             );
         }
+    }
+
+    /// `scan-objects`: the synthetic sensor's cars lifted 0.01° off their rings read back as
+    /// each (ring, range bin)'s offset, and a point put on a ring there lies that far off it;
+    /// range bins without cars stay on the beam.
+    #[test]
+    fn the_real_objects_offset_from_their_rings_is_read_back_and_given() {
+        use rand::SeedableRng;
+        let profile = SensorProfile::builtin("semantickitti").unwrap();
+        let (mut points, labels) = synthetic_scan(&profile, 0, 1).unwrap();
+        let sensor = crate::rings::estimate(&points).unwrap();
+        let lift = 0.01f64.to_radians();
+        let car = |l: u16| l == 10;
+        for (p, l) in points.iter_mut().zip(&labels) {
+            if car(l.semantic()) {
+                let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
+                let (d, r) = (x.hypot(y), (x * x + y * y + z * z).sqrt());
+                let el = z.atan2(d) + lift;
+                let (c, s) = (el.cos() * r / d, el.sin() * r);
+                [p[0], p[1], p[2]] = [(x * c) as f32, (y * c) as f32, s as f32];
+            }
+        }
+        let object_of = real_object_of(&labels, car);
+        let on =
+            RingElevation::estimate(&points, &sensor).on_real_objects(&points, &sensor, &object_of);
+        let mut with_cars = vec![0usize; OFFSET_RANGES_M.len()];
+        for (p, o) in points.iter().zip(&object_of) {
+            if o.is_some() && range_m(p) >= MIN_RANGE_M {
+                with_cars[offset_bin(range_m(p))] += 1;
+            }
+        }
+        let mut lifted = 0;
+        for row in &on.offset_rad {
+            for (b, &o) in row.iter().enumerate() {
+                if with_cars[b] >= MIN_OFFSET_RETURNS {
+                    assert!((o - lift).abs() < 0.001f64.to_radians(), "bin {b}: {o}");
+                    lifted += 1;
+                } else {
+                    assert_eq!(o, 0.0, "bin {b} has no cars");
+                }
+            }
+        }
+        assert!(lifted > 0, "the synthetic scan has cars");
+        let (k, b) = (
+            30usize,
+            with_cars
+                .iter()
+                .position(|&n| n >= MIN_OFFSET_RETURNS)
+                .unwrap(),
+        );
+        let r = OFFSET_RANGES_M[b] + 0.5;
+        let el = sensor.rings[k].elevation_at(r).to_radians();
+        let p = [(r * el.cos()) as f32, 0.0, (r * el.sin()) as f32, 0.0];
+        let q = on.put_on_ring(&p, k, &mut rand_chacha::ChaCha8Rng::seed_from_u64(1));
+        let got = (q[2] as f64).atan2(q[0] as f64);
+        assert!(
+            (got - el - lift).abs() < 0.002f64.to_radians(),
+            "{got} for {}",
+            el + lift
+        );
     }
 
     /// A synthetic scan whose returns are each turned about the axis by N(0, 0.004°): the

@@ -172,6 +172,18 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
     // at their size in firings (a car's windows, which seldom fit on a chair) gave 0.74-0.84
     // on the README's 30 scans.
     assert!(cue(&c, "return-rate", "auroc") <= 0.72);
+    // ... and lie off their rings' beams as the real objects' returns do (the beams' fit is the
+    // ground's): 0.80 with the rays' own elevations, which are the road's behind them.
+    eprintln!(
+        "ring-residual: scan {:.4} (AUROC {:.2}), scan-objects {:.4} (AUROC {:.2}), real {:.4}",
+        cue(&b, "ring-residual", "inserted_median"),
+        cue(&b, "ring-residual", "auroc"),
+        cue(&c, "ring-residual", "inserted_median"),
+        cue(&c, "ring-residual", "auroc"),
+        cue(&c, "ring-residual", "real_median")
+    );
+    assert!(cue(&c, "ring-residual", "auroc") < cue(&b, "ring-residual", "auroc"));
+    assert!(cue(&c, "ring-residual", "auroc") <= 0.65);
     for k in ["zero-share", "intensity-cv"] {
         eprintln!(
             "{k}: scan {:.3} (AUROC {:.2}), scan-objects {:.3} (AUROC {:.2}), real {:.3}",

@@ -91,6 +91,11 @@ fn a_scan_key_gives_generates_bytes_in_every_mode() {
         (SamplingMode::Raycast, "raycast", "none"),
         (SamplingMode::RaycastMoving, "raycast-moving", "none"),
         (SamplingMode::RaycastMoving, "raycast-moving", "scan"),
+        (
+            SamplingMode::RaycastMoving,
+            "raycast-moving",
+            "scan-objects",
+        ),
     ] {
         let out = dir.path().join(format!("{name}-{effects}"));
         let mut args = generate_cmd("semantickitti-ood", "multi", &base, &modelnet, &out);
@@ -104,10 +109,7 @@ fn a_scan_key_gives_generates_bytes_in_every_mode() {
         ]);
         args.extend(["--jobs", "2"]);
         run_ok(&args);
-        let effects = match effects {
-            "scan" => SensorEffects::Scan,
-            _ => SensorEffects::None,
-        };
+        let effects: SensorEffects = effects.parse().unwrap();
         let opts = InserterOptions {
             seed: Some(5),
             sampling: sampling(mode, effects),

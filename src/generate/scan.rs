@@ -9,8 +9,8 @@ use std::sync::Arc;
 use rand_chacha::ChaCha8Rng;
 
 use crate::effects::{
-    AzimuthJitter, HoleRuns, IntensityResponse, RangeNoise, RayDrop, RingElevation, ScanEffects,
-    SensorEffects,
+    real_object_of, AzimuthJitter, HoleRuns, IntensityResponse, RangeNoise, RayDrop,
+    ResponseSource, RingElevation, ScanEffects, SensorEffects,
 };
 use crate::error::{Error, Result};
 use crate::io::{Label, Point};
@@ -219,6 +219,17 @@ impl Workspace {
                 .map(Some)
                 .map_err(|why| Error::usage(format!("--sensor-effects {option}: {why}")))
         };
+        // The rings' beams for the object points (§5b ring elevation), off them as the real
+        // objects' returns are when the response was read on them (`scan-objects`).
+        let on_rings = |e: &ScanEffects, sensor: &rings::SensorEstimate, motion| {
+            let on = RingElevation::with_motion(points, sensor, motion);
+            if e.response_source == ResponseSource::RealObjects {
+                let object_of = real_object_of(labels, |l| ctx.real_objects.contains(l));
+                on.on_real_objects(points, sensor, &object_of)
+            } else {
+                on
+            }
+        };
         let (angles, samples) = (&mut self.angles, &mut self.samples);
         let layer = match ctx.sampling {
             SamplingMode::RangeImage => {
@@ -236,7 +247,7 @@ impl Workspace {
                 // of the rings they are written in (a firing-order scan's already take its
                 // firings' beams).
                 if let (Some(e), Some(s), None) = (&mut self.effects, &self.sensor, &self.firing) {
-                    e.on_rings = Some(RingElevation::estimate(points, s));
+                    e.on_rings = Some(on_rings(e, s, rings::sweep_motion(points, s)));
                 }
                 let layer = self.range_image.as_mut().expect("just made");
                 layer.reset(self.firing.is_some());
@@ -253,12 +264,22 @@ impl Workspace {
                 // the scans that receive objects.
                 let sensor = rings::estimate_scan(points, tag, ctx.projection.h)?;
                 self.effects = effects(Some(&sensor))?;
+                // The rays follow the beams; objects that respond as the real ones do also lie
+                // off them as the real ones do.
+                let moving = ctx.sampling == SamplingMode::RaycastMoving;
+                let off_beams = (self.effects.as_ref()).is_some_and(|e| {
+                    e.response_source == ResponseSource::RealObjects
+                        && sensor.source != rings::RingSource::FiringOrder
+                });
+                let motion = (moving || off_beams)
+                    .then(|| rings::sweep_motion(points, &sensor))
+                    .flatten();
+                if let Some(e) = self.effects.as_mut().filter(|_| off_beams) {
+                    e.on_rings = Some(on_rings(e, &sensor, motion.clone()));
+                }
                 // The moving mode casts from where the sensor was at each firing, when the
                 // sweep's motion explains the rings (a still sensor is the plain mode).
-                let motion = (ctx.sampling == SamplingMode::RaycastMoving)
-                    .then(|| rings::sweep_motion(points, &sensor))
-                    .flatten()
-                    .filter(|m| m.explains_the_rings());
+                let motion = motion.filter(|m| moving && m.explains_the_rings());
                 match motion {
                     Some(m) => self.native.prepare_moving(sensor, m, points)?,
                     None => self.native.prepare(sensor, points),
@@ -486,9 +507,9 @@ fn reproject_and_shade(
                     let mut noisy = add_range_noise(shaded, &beams, &e.range_noise, radius, rng);
                     if layer.emits_at_model_azimuths() {
                         jitter_azimuths(&mut noisy, &e.azimuth_jitter, rng);
-                        if let Some(rings) = &e.on_rings {
-                            put_on_rings(&mut noisy, rings, rng);
-                        }
+                    }
+                    if let Some(rings) = &e.on_rings {
+                        put_on_rings(&mut noisy, rings, rng);
                     }
                     drop_rays(noisy, &e.ray_drop, ctx.rules.min_visible_points, rng)
                 }
