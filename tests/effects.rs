@@ -158,14 +158,18 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
     // With the response read on the scan's real objects (`scan-objects`) they read 0 as often
     // as the real cars do, vary as much and lose firings in holes as the cars do: the first
     // two cues stop telling them apart, and return rate tells less.
-    eprintln!(
-        "return-rate: scan {:.3} (AUROC {:.2}), scan-objects {:.3} (AUROC {:.2}), real {:.3}",
-        cue(&b, "return-rate", "inserted_median"),
-        cue(&b, "return-rate", "auroc"),
-        cue(&c, "return-rate", "inserted_median"),
-        cue(&c, "return-rate", "auroc"),
-        cue(&c, "return-rate", "real_median")
-    );
+    // One cue with `scan` and `scan-objects`, against the real objects.
+    let both = |k: &str| {
+        eprintln!(
+            "{k}: scan {:.4} (AUROC {:.2}), scan-objects {:.4} (AUROC {:.2}), real {:.4}",
+            cue(&b, k, "inserted_median"),
+            cue(&b, k, "auroc"),
+            cue(&c, k, "inserted_median"),
+            cue(&c, k, "auroc"),
+            cue(&c, k, "real_median")
+        )
+    };
+    both("return-rate");
     assert!(cue(&c, "return-rate", "inserted_median") < cue(&b, "return-rate", "inserted_median"));
     assert!(cue(&c, "return-rate", "auroc") < cue(&b, "return-rate", "auroc"));
     // Each ring takes a real ring's holes stretched over it: 0.66 here, where the real holes
@@ -174,25 +178,11 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
     assert!(cue(&c, "return-rate", "auroc") <= 0.72);
     // ... and lie off their rings' beams as the real objects' returns do (the beams' fit is the
     // ground's): 0.80 with the rays' own elevations, which are the road's behind them.
-    eprintln!(
-        "ring-residual: scan {:.4} (AUROC {:.2}), scan-objects {:.4} (AUROC {:.2}), real {:.4}",
-        cue(&b, "ring-residual", "inserted_median"),
-        cue(&b, "ring-residual", "auroc"),
-        cue(&c, "ring-residual", "inserted_median"),
-        cue(&c, "ring-residual", "auroc"),
-        cue(&c, "ring-residual", "real_median")
-    );
+    both("ring-residual");
     assert!(cue(&c, "ring-residual", "auroc") < cue(&b, "ring-residual", "auroc"));
     assert!(cue(&c, "ring-residual", "auroc") <= 0.65);
     for k in ["zero-share", "intensity-cv"] {
-        eprintln!(
-            "{k}: scan {:.3} (AUROC {:.2}), scan-objects {:.3} (AUROC {:.2}), real {:.3}",
-            cue(&b, k, "inserted_median"),
-            cue(&b, k, "auroc"),
-            cue(&c, k, "inserted_median"),
-            cue(&c, k, "auroc"),
-            cue(&c, k, "real_median")
-        );
+        both(k);
         assert!(cue(&b, k, "auroc") > 0.9, "{k}");
         let ratio = cue(&c, k, "inserted_median") / cue(&c, k, "real_median");
         assert!(
