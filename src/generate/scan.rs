@@ -542,9 +542,10 @@ fn put_on_rings(shaded: &mut ShadedObject, rings: &RingElevation, rng: &mut ChaC
 }
 
 /// Each object point lost with its ring's drop rate (`effects::RayDrop`), one draw per point
-/// in emission order, or (`scan-objects`) in holes of the real objects' sizes, opened at their
-/// rate (`lost_in_holes`); a drop that would leave the object fewer than `min_visible` points
-/// is not taken. The scan points behind a dropped point stay removed: the beam hit the object.
+/// in emission order, or (`scan-objects`) in the holes of a real object's ring, stretched over
+/// each of its rings (`lost_in_holes`); a drop that would leave the object fewer than
+/// `min_visible` points is not taken. The scan points behind a dropped point stay removed: the
+/// beam hit the object.
 fn drop_rays(
     shaded: ShadedObject,
     drop: &RayDrop,
