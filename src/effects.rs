@@ -188,7 +188,8 @@ pub struct RayDrop {
 /// takes every bin's.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HoleRuns {
-    pub bins: Vec<RealRuns>,
+    /// None: too few runs in the bin, which takes `all`.
+    pub bins: Vec<Option<RealRuns>>,
     /// Every range bin's runs together.
     pub all: RealRuns,
 }
@@ -333,20 +334,14 @@ impl HoleRuns {
         }
         let all = RealRuns::new(bins.concat());
         let bins = (bins.into_iter())
-            .map(|runs| {
-                if runs.len() >= MIN_BIN_RUNS {
-                    RealRuns::new(runs)
-                } else {
-                    all.clone()
-                }
-            })
+            .map(|runs| (runs.len() >= MIN_BIN_RUNS).then(|| RealRuns::new(runs)))
             .collect();
         Some(HoleRuns { bins, all })
     }
 
     /// The runs of the range bin of a return `range_m` out.
     pub fn at(&self, range_m: f64) -> &RealRuns {
-        &self.bins[range_bin(range_m)]
+        self.bins[range_bin(range_m)].as_ref().unwrap_or(&self.all)
     }
 }
 

@@ -30,6 +30,30 @@ pub fn hypot(x: f64, y: f64) -> f64 {
     libm::hypot(x, y)
 }
 
+/// Azimuths (degrees, ±180) of the points of one ring, each with its tag, put in order along
+/// the turn the short way round the ±180° seam: sorted (stable, so equal azimuths keep their
+/// order), then, when the widest gap between neighbours (the first of equal ones) is wider
+/// than the one across the seam, started after it and unwrapped (+360° past the seam).
+pub fn along_turn<T>(az: &mut [(f64, T)]) {
+    az.sort_by(|a, b| a.0.total_cmp(&b.0));
+    if az.len() < 2 {
+        return;
+    }
+    let (gap_at, gap) = (az.windows(2).enumerate())
+        .map(|(k, w)| (k, w[1].0 - w[0].0))
+        .fold((0, 0.0), |best, g| if g.1 > best.1 { g } else { best });
+    let wrap_gap = az[0].0 + 360.0 - az[az.len() - 1].0;
+    if gap > wrap_gap {
+        az.rotate_left(gap_at + 1);
+        let lo = az[0].0;
+        for a in az.iter_mut() {
+            if a.0 < lo {
+                a.0 += 360.0;
+            }
+        }
+    }
+}
+
 /// A N(0, σ) sample by Box–Muller on two uniforms of the stream (portable, unlike a ziggurat
 /// that calls the platform's `exp`).
 pub fn gaussian(rng: &mut impl Rng, sigma: f64) -> f64 {

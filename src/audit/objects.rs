@@ -228,21 +228,8 @@ impl<'a> ScanView<'a> {
                 continue;
             }
             let step = self.sensor.rings[ring as usize].azimuth_step_deg;
-            az.sort_by(|a, b| a.0.total_cmp(&b.0));
             // The object's interval on the ring, the short way round the ±180° seam.
-            let (gap_at, gap) = (az.windows(2).enumerate())
-                .map(|(k, w)| (k, w[1].0 - w[0].0))
-                .fold((0, 0.0), |best, g| if g.1 > best.1 { g } else { best });
-            let wrap_gap = az[0].0 + 360.0 - az[az.len() - 1].0;
-            if gap > wrap_gap {
-                az.rotate_left(gap_at + 1);
-                let lo = az[0].0;
-                for a in &mut az {
-                    if a.0 < lo {
-                        a.0 += 360.0;
-                    }
-                }
-            }
+            crate::math::along_turn(&mut az);
             let (lo, hi) = (az[0].0, az[az.len() - 1].0);
             // Firings without a return are the holes between the ring's returns: a gap of k
             // steps (rounded, beyond 1.5) lost k - 1 of them. Counting holes, not cells of a

@@ -599,10 +599,9 @@ fn lost_in_holes(shaded: &ShadedObject, runs: &HoleRuns, rng: &mut ChaCha8Rng) -
     lost
 }
 
-/// The object's points ring by ring (ascending), each ring's along its turn: by azimuth,
-/// starting after the widest gap between them (the short way round the ±180° seam; of equal
-/// gaps the last, so a turn that does not cross the seam starts at its smallest azimuth);
-/// ties in emission order.
+/// The object's points ring by ring (ascending), each ring's along its turn
+/// (`math::along_turn`: by azimuth, the short way round the ±180° seam; ties in emission
+/// order).
 fn along_rings(shaded: &ShadedObject) -> Vec<Vec<usize>> {
     let mut by_ring: std::collections::BTreeMap<u16, Vec<(f64, usize)>> = Default::default();
     for (i, (p, &ring)) in shaded.points.iter().zip(&shaded.rings).enumerate() {
@@ -611,18 +610,7 @@ fn along_rings(shaded: &ShadedObject) -> Vec<Vec<usize>> {
     }
     (by_ring.into_values())
         .map(|mut turn| {
-            turn.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            let widest = (0..turn.len())
-                .max_by(|&a, &b| {
-                    let gap = |k: usize| {
-                        let next = turn[(k + 1) % turn.len()].0;
-                        (next - turn[k].0).rem_euclid(360.0)
-                    };
-                    gap(a).total_cmp(&gap(b)).then(a.cmp(&b))
-                })
-                .unwrap_or(0);
-            let len = turn.len().max(1);
-            turn.rotate_left((widest + 1) % len);
+            crate::math::along_turn(&mut turn);
             turn.into_iter().map(|(_, i)| i).collect()
         })
         .collect()
@@ -756,7 +744,7 @@ mod tests {
         RayDrop {
             rate: Vec::new(),
             runs: Some(HoleRuns {
-                bins: vec![runs.clone(); 4],
+                bins: vec![None; 4],
                 all: runs,
             }),
         }
