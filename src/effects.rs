@@ -546,6 +546,13 @@ const NEIGHBOURS: usize = 2;
 const MIN_OBJECT_RETURNS: usize = 200;
 /// An object's ratios are read when it has at least this many non-zero returns.
 const MIN_OBJECT_VALUES: usize = 5;
+/// A real object lends its response whole when it has at least this many returns 2.5 m out
+/// or more (the audit's smallest object).
+const MIN_OBJECT_POINTS: usize = 10;
+/// An inserted object draws a real object of its range bin when the bin has this many.
+const MIN_BIN_OBJECTS: usize = 3;
+/// ... among the ones this many nearest to it in size.
+const NEAREST_OBJECTS: usize = 5;
 
 /// How the scan's sensor turns an expected intensity into what it writes, read from the scan:
 /// how often it writes exactly 0, and how far a value lies from its neighbours'. A return's
@@ -562,6 +569,48 @@ pub struct IntensityResponse {
     pub returns: Vec<[usize; LEVELS]>,
     /// Per range bin: sorted ratios of a non-zero return to its expected intensity.
     pub ratios: Vec<Vec<f64>>,
+    /// Read on real objects: each one's own response, which an inserted object takes whole
+    /// (empty when read on the surfaces).
+    pub objects: Vec<ObjectResponse>,
+}
+
+/// One real object's response: the share of its returns that read 0, and its non-zero
+/// returns' ratios to their mean, sorted (empty with fewer than `MIN_OBJECT_VALUES`: its range
+/// bin's pooled ratios stand in).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObjectResponse {
+    /// `RESPONSE_RANGES_M` bin of its median return.
+    pub range_bin: usize,
+    pub returns: usize,
+    pub zero_share: f64,
+    pub ratios: Vec<f64>,
+}
+
+/// The response one inserted object reads with: the pooled one of its range bin, or one real
+/// object's whole.
+#[derive(Debug, Clone, Copy)]
+pub enum ObjectDraw<'a> {
+    Pooled(&'a IntensityResponse),
+    Like { zero_share: f64, ratios: &'a [f64] },
+}
+
+impl ObjectDraw<'_> {
+    /// What the sensor writes for a return of expected intensity `expected` at `range` m (two
+    /// draws, both always taken).
+    pub fn draw(&self, expected: f64, range: f64, rng: &mut impl rand::Rng) -> f64 {
+        match *self {
+            ObjectDraw::Pooled(r) => r.draw(expected, range, rng),
+            ObjectDraw::Like { zero_share, ratios } => {
+                let u: f64 = rng.random();
+                let k = rng.random_range(0..ratios.len().max(1));
+                if u < zero_share || ratios.is_empty() {
+                    0.0
+                } else {
+                    expected * ratios[k]
+                }
+            }
+        }
+    }
 }
 
 impl IntensityResponse {
@@ -645,6 +694,7 @@ impl IntensityResponse {
             zero_share,
             returns: counts,
             ratios: kept_ratios(ratios, &all_ratios),
+            objects: Vec::new(),
         })
     }
 
@@ -704,7 +754,47 @@ impl IntensityResponse {
             zero_share,
             returns,
             ratios: kept_ratios(ratios, &all_ratios),
+            objects: object_responses(points, object_of, &means),
         })
+    }
+
+    /// The response one inserted object of `returns` returns at `range` m (its median
+    /// return's) reads with. Read on real objects: one of them, drawn uniformly among the
+    /// `NEAREST_OBJECTS` of its range bin nearest to it in log returns (the whole scan's when
+    /// the bin has fewer than `MIN_BIN_OBJECTS`), one draw. Else the pooled response, no draw.
+    /// Real objects differ from each other far more than returns do (a dark car reads 0 for
+    /// 80 % of its returns, a light one for 15 %), and the small ones read 0 more often: one
+    /// share pooled over their returns gave every object the same, and a rule on the distance
+    /// of an object's zero share from the real objects' median found them (AUROC 0.61-0.64).
+    pub fn for_object(
+        &self,
+        range: f64,
+        returns: usize,
+        rng: &mut impl rand::Rng,
+    ) -> ObjectDraw<'_> {
+        if self.objects.is_empty() {
+            return ObjectDraw::Pooled(self);
+        }
+        let b = range_bin(range);
+        let in_bin = self.objects.iter().filter(|o| o.range_bin == b).count();
+        let of_bin = in_bin >= MIN_BIN_OBJECTS;
+        // The real objects nearest in size (log returns), ties by label order.
+        let size = |n: usize| (n.max(1) as f64).ln();
+        let mut near: Vec<(f64, usize)> = (self.objects.iter().enumerate())
+            .filter(|(_, o)| !of_bin || o.range_bin == b)
+            .map(|(k, o)| ((size(o.returns) - size(returns)).abs(), k))
+            .collect();
+        near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        near.truncate(NEAREST_OBJECTS);
+        let o = &self.objects[near[rng.random_range(0..near.len())].1];
+        ObjectDraw::Like {
+            zero_share: o.zero_share,
+            ratios: if o.ratios.is_empty() {
+                &self.ratios[o.range_bin]
+            } else {
+                &o.ratios
+            },
+        }
     }
 
     /// What the sensor writes for a return of expected intensity `expected` at `range` m:
@@ -721,6 +811,53 @@ impl IntensityResponse {
             expected * ratios[k]
         }
     }
+}
+
+/// Each real object of at least `MIN_OBJECT_POINTS` returns 2.5 m out or more (`means`: its
+/// non-zero returns' sum and count), in label order.
+fn object_responses(
+    points: &[Point],
+    object_of: &[Option<u32>],
+    means: &std::collections::BTreeMap<u32, (f64, usize)>,
+) -> Vec<ObjectResponse> {
+    // (ranges, zeros, non-zero values) of each object.
+    let mut seen: std::collections::BTreeMap<u32, (Vec<f64>, usize, Vec<f64>)> = Default::default();
+    for (p, o) in points.iter().zip(object_of) {
+        let Some(o) = *o else { continue };
+        let r = range_m(p);
+        if r < MIN_RANGE_M {
+            continue;
+        }
+        let e = seen.entry(o).or_default();
+        e.0.push(r);
+        if p[3] == 0.0 {
+            e.1 += 1;
+        } else {
+            e.2.push(p[3] as f64);
+        }
+    }
+    (seen.into_iter())
+        .filter(|(_, (ranges, ..))| ranges.len() >= MIN_OBJECT_POINTS)
+        .map(|(o, (mut ranges, zeros, values))| {
+            let (sum, n) = means.get(&o).copied().unwrap_or((0.0, 0));
+            let ratios = if n >= MIN_OBJECT_VALUES {
+                let stride = values.len().div_ceil(MAX_RATIOS).max(1);
+                let mut kept: Vec<f64> = (values.iter().step_by(stride))
+                    .map(|v| v * n as f64 / sum)
+                    .collect();
+                kept.sort_by(f64::total_cmp);
+                kept
+            } else {
+                Vec::new()
+            };
+            ObjectResponse {
+                range_bin: range_bin(median(&mut ranges).expect("10 or more")),
+                returns: ranges.len(),
+                zero_share: zeros as f64 / ranges.len() as f64,
+                ratios,
+            }
+        })
+        .collect()
 }
 
 /// Each range bin's ratios, sorted, at most `MAX_RATIOS` of them taken evenly; a bin of fewer
@@ -1035,6 +1172,75 @@ mod tests {
         let draws: Vec<f64> = (0..4000).map(|_| r.draw(0.3, 15.0, &mut rng)).collect();
         let zeros = draws.iter().filter(|&&v| v == 0.0).count() as f64 / draws.len() as f64;
         assert!((zeros - truth).abs() < 0.03, "{zeros}");
+    }
+
+    /// Each real object's own response is kept (its zero share, its ratios to its mean), and
+    /// an inserted object takes one of the five of its range bin nearest to it in size.
+    #[test]
+    fn an_inserted_object_reads_as_a_real_object_of_its_range_and_size() {
+        // Seven objects 15 m out of 10, 20, ... 640 returns, object k reading 0 for k tenths
+        // of them, the rest 0.2 or 0.6 in turn; one of 12 returns 40 m out.
+        let (mut points, mut object_of) = (Vec::new(), Vec::new());
+        for k in 0..7u32 {
+            let n = 10usize << k;
+            for t in 0..n {
+                let value = if t * 10 < k as usize * n {
+                    0.0
+                } else {
+                    [0.2, 0.6][t % 2]
+                };
+                points.push([15.0, t as f32 * 0.01, 0.0, value]);
+                object_of.push(Some(k));
+            }
+        }
+        for t in 0..12 {
+            points.push([40.0, t as f32 * 0.01, 0.0, 0.5]);
+            object_of.push(Some(99));
+        }
+        let r = IntensityResponse::estimate_on_objects(&points, &object_of).unwrap();
+        assert_eq!(r.objects.len(), 8);
+        for (k, o) in r.objects.iter().take(7).enumerate() {
+            assert_eq!(o.returns, 10 << k);
+            assert_eq!(o.range_bin, 1);
+            assert!((o.zero_share - k as f64 / 10.0).abs() < 1e-12, "{o:?}");
+            // The non-zero values 0.2 and 0.6 about their mean 0.4 (an odd count tips it).
+            let (lo, hi) = (o.ratios[0], o.ratios[o.ratios.len() - 1]);
+            assert!(
+                (lo - 0.5).abs() < 0.05 && (hi - 1.5).abs() < 0.15,
+                "{lo} {hi}"
+            );
+        }
+        assert_eq!((r.objects[7].range_bin, r.objects[7].zero_share), (3, 0.0));
+        // An object of 100 returns 15 m out: sizes 40, 80, 160, 20 and 320 are nearest.
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut drawn = std::collections::BTreeSet::new();
+        for _ in 0..200 {
+            match r.for_object(15.0, 100, &mut rng) {
+                ObjectDraw::Like { zero_share, .. } => {
+                    drawn.insert((zero_share * 10.0).round() as u32)
+                }
+                ObjectDraw::Pooled(_) => panic!("read on objects"),
+            };
+        }
+        assert_eq!(drawn.into_iter().collect::<Vec<_>>(), vec![1, 2, 3, 4, 5]);
+        // 40 m out the bin has one object: the nearest five of the whole scan stand in.
+        let like = |d: ObjectDraw| match d {
+            ObjectDraw::Like { zero_share, .. } => zero_share,
+            ObjectDraw::Pooled(_) => f64::NAN,
+        };
+        assert!((0..50).all(|_| like(r.for_object(40.0, 12, &mut rng)) <= 0.4));
+        // Read on surfaces, the pooled response, and no draw taken.
+        let pooled = IntensityResponse {
+            objects: Vec::new(),
+            ..r.clone()
+        };
+        let before = rng.clone();
+        assert!(matches!(
+            pooled.for_object(15.0, 100, &mut rng),
+            ObjectDraw::Pooled(_)
+        ));
+        assert_eq!(rng, before);
     }
 
     /// On the synthetic KITTI-like sensor's cars (its real objects), which read 0 with

@@ -181,16 +181,36 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
     both("ring-residual");
     assert!(cue(&c, "ring-residual", "auroc") < cue(&b, "ring-residual", "auroc"));
     assert!(cue(&c, "ring-residual", "auroc") <= 0.65);
+    // Each object reads as one real object of its range and size does, so the medians of
+    // these few objects wander more than one pooled share's did (0.81x here, 0.72x on the
+    // README's 30 scans).
     for k in ["zero-share", "intensity-cv"] {
         both(k);
         assert!(cue(&b, k, "auroc") > 0.9, "{k}");
         let ratio = cue(&c, k, "inserted_median") / cue(&c, k, "real_median");
         assert!(
-            (0.67..=1.5).contains(&ratio),
+            (0.5..=2.0).contains(&ratio),
             "{k}: {ratio}x the real objects'"
         );
         assert!(cue(&c, k, "auroc") <= 0.7, "{k}");
     }
+    // ... and they differ from each other as the real ones do: one dark, one light, where one
+    // share pooled over the real objects' returns gave every object the same (interquartile
+    // range 0.11 against the real objects' 0.45 on the 30 scans; 0.50 now).
+    let spread = |inserted: bool| {
+        let mut v: Vec<f64> = (c["objects"]["objects"].as_array().unwrap().iter())
+            .filter(|o| o["inserted"] == inserted)
+            .filter_map(|o| o["zero_share"].as_f64())
+            .collect();
+        v.sort_by(f64::total_cmp);
+        v[3 * v.len() / 4] - v[v.len() / 4]
+    };
+    let (inserted_iqr, real_iqr) = (spread(true), spread(false));
+    eprintln!("zero share interquartile range: inserted {inserted_iqr:.3}, real {real_iqr:.3}");
+    assert!(
+        inserted_iqr >= 0.5 * real_iqr,
+        "{inserted_iqr} vs {real_iqr}"
+    );
     let ds: Value =
         serde_json::from_str(&std::fs::read_to_string(like_cars.join("dataset.json")).unwrap())
             .unwrap();

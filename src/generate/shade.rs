@@ -74,11 +74,20 @@ pub fn object_intensity(
     };
     let sigma = (noise_fraction * scan.mean).max(0.0);
     let (lo, hi) = (scan.min.max(0.0), scan.max.max(0.0));
+    // Read on real objects, the object reads as one of them does, drawn by its median range.
+    let response = response.map(|r| {
+        let mut ranges: Vec<f64> = hits.iter().map(|h| h.range).collect();
+        r.for_object(
+            crate::rings::median(&mut ranges).unwrap_or(0.0),
+            hits.len(),
+            rng,
+        )
+    });
     raw.into_iter()
         .zip(hits)
         .map(|(v, hit)| {
             let base = if raw_mean > 0.0 { v * gain } else { target };
-            let v = match response {
+            let v = match &response {
                 Some(r) => r.draw(base, hit.range, rng),
                 None => base + gaussian(rng, sigma),
             };
