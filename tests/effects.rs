@@ -206,11 +206,18 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
         v[3 * v.len() / 4] - v[v.len() / 4]
     };
     let (inserted_iqr, real_iqr) = (spread(true), spread(false));
-    eprintln!("zero share interquartile range: inserted {inserted_iqr:.3}, real {real_iqr:.3}");
+    let off_median = cue(&c, "zero-share", "spread_auroc");
+    eprintln!(
+        "zero share interquartile range: inserted {inserted_iqr:.3}, real {real_iqr:.3}; \
+         spread AUROC {off_median:.2}"
+    );
     assert!(
         inserted_iqr >= 0.5 * real_iqr,
         "{inserted_iqr} vs {real_iqr}"
     );
+    // The audit's spread AUROC of the zero share (0.60-0.66 with one pooled share, over three
+    // seeds on the 30 scans; 0.53-0.56 now).
+    assert!(off_median <= 0.65, "{off_median}");
     let ds: Value =
         serde_json::from_str(&std::fs::read_to_string(like_cars.join("dataset.json")).unwrap())
             .unwrap();

@@ -33,6 +33,10 @@ pub struct CueComparison {
     pub auroc: Option<f64>,
     /// "higher" or "lower": which way inserted objects lie.
     pub inserted_are: String,
+    /// In [0.5, 1]: how well the distance of the cue from the real objects' median alone tells
+    /// them apart (inserted objects all alike, or more varied than real ones, with the same
+    /// median: a spread the one-sided AUROC and the linear classifier do not see).
+    pub spread_auroc: Option<f64>,
     /// Objects with the cue defined: inserted, real.
     pub objects: [usize; 2],
 }
@@ -140,6 +144,17 @@ pub fn compare_cues(objects: &[ObjectCues], weights: &[f64]) -> Vec<CueCompariso
             };
             let count = |inserted: bool| samples.iter().filter(|s| s.1 == inserted).count();
             let objects = [count(true), count(false)];
+            let mut real: Vec<(f64, f64)> = (samples.iter())
+                .filter(|s| !s.1)
+                .map(|s| (s.0, s.2))
+                .collect();
+            let spread_auroc = weighted_median(&mut real).and_then(|m| {
+                let mut off: Vec<(f64, bool, f64)> = samples
+                    .iter()
+                    .map(|s| ((s.0 - m).abs(), s.1, s.2))
+                    .collect();
+                weighted_auroc(&mut off).map(|a| a.max(1.0 - a))
+            });
             let auroc = weighted_auroc(&mut samples);
             CueComparison {
                 cue: cue.name.into(),
@@ -153,6 +168,7 @@ pub fn compare_cues(objects: &[ObjectCues], weights: &[f64]) -> Vec<CueCompariso
                     "lower"
                 }
                 .into(),
+                spread_auroc,
                 objects,
             }
         })
@@ -337,6 +353,32 @@ mod tests {
         assert_eq!(w[2..5], [2.0 / 3.0; 3]);
         assert_eq!(w[5], 0.0, "no inserted object 10-20 m");
         assert_eq!(w[6], 0.0, "no real object 40-50 m");
+    }
+
+    /// Inserted objects all at the real objects' median zero share, the real ones spread
+    /// about it: the one-sided AUROC is at chance, the spread finds them.
+    #[test]
+    fn a_cue_of_the_same_median_and_a_narrower_spread_is_found_by_its_spread() {
+        let mut objs = Vec::new();
+        for k in 0..40 {
+            let (scan, range) = (format!("{:02}", k % 10), 5.0 + (k % 30) as f64);
+            objs.push(object(&scan, true, range, 1.0, 0.5));
+            objs.push(object(
+                &scan,
+                false,
+                range,
+                1.0,
+                [0.1, 0.5, 0.5, 0.9][k % 4],
+            ));
+        }
+        let cmp = compare_cues(&objs, &range_weights(&objs));
+        let zeros = cmp.iter().find(|c| c.cue == "zero-share").unwrap();
+        assert_eq!(zeros.auroc, Some(0.5));
+        // Distance 0 for every inserted object; for the real ones 0 half the time (ties count
+        // half), 0.4 otherwise.
+        assert_eq!(zeros.spread_auroc, Some(0.75));
+        let noise = cmp.iter().find(|c| c.cue == "surface-noise").unwrap();
+        assert_eq!(noise.spread_auroc, Some(0.5));
     }
 
     #[test]

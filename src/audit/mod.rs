@@ -554,22 +554,29 @@ impl std::fmt::Display for ObjectAudit {
         )?;
         writeln!(
             f,
-            "{:<16} {:>10} {:>10} {:>7} {:>8}  cue",
-            "sensor cue", "inserted", "real", "AUROC", "inserted"
+            "{:<16} {:>10} {:>10} {:>7} {:>8} {:>7}  cue",
+            "sensor cue", "inserted", "real", "AUROC", "inserted", "spread"
         )?;
         let num = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.4}"));
         for c in &self.cues {
             writeln!(
                 f,
-                "{:<16} {:>10} {:>10} {:>7} {:>8}  {}",
+                "{:<16} {:>10} {:>10} {:>7} {:>8} {:>7}  {}",
                 c.cue,
                 num(c.inserted_median),
                 num(c.real_median),
                 c.auroc.map_or("-".to_string(), |a| format!("{a:.2}")),
                 c.inserted_are,
+                c.spread_auroc
+                    .map_or("-".to_string(), |a| format!("{a:.2}")),
                 c.what
             )?;
         }
+        writeln!(
+            f,
+            "spread: AUROC of the distance from the real objects' median (the same median, a \
+             narrower or wider spread)"
+        )?;
         writeln!(
             f,
             "combined: AUROC {} ({})",
