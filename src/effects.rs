@@ -754,7 +754,7 @@ impl IntensityResponse {
             zero_share,
             returns,
             ratios: kept_ratios(ratios, &all_ratios),
-            objects: object_responses(points, object_of, &means),
+            objects: object_responses(points, object_of),
         })
     }
 
@@ -813,13 +813,9 @@ impl IntensityResponse {
     }
 }
 
-/// Each real object of at least `MIN_OBJECT_POINTS` returns 2.5 m out or more (`means`: its
-/// non-zero returns' sum and count), in label order.
-fn object_responses(
-    points: &[Point],
-    object_of: &[Option<u32>],
-    means: &std::collections::BTreeMap<u32, (f64, usize)>,
-) -> Vec<ObjectResponse> {
+/// Each real object of at least `MIN_OBJECT_POINTS` returns 2.5 m out or more, in label
+/// order.
+fn object_responses(points: &[Point], object_of: &[Option<u32>]) -> Vec<ObjectResponse> {
     // (ranges, zeros, non-zero values) of each object.
     let mut seen: std::collections::BTreeMap<u32, (Vec<f64>, usize, Vec<f64>)> = Default::default();
     for (p, o) in points.iter().zip(object_of) {
@@ -838,8 +834,9 @@ fn object_responses(
     }
     (seen.into_iter())
         .filter(|(_, (ranges, ..))| ranges.len() >= MIN_OBJECT_POINTS)
-        .map(|(o, (mut ranges, zeros, values))| {
-            let (sum, n) = means.get(&o).copied().unwrap_or((0.0, 0));
+        .map(|(_, (mut ranges, zeros, values))| {
+            // Summed in point order, as the pooled response's means are.
+            let (sum, n) = (values.iter().sum::<f64>(), values.len());
             let ratios = if n >= MIN_OBJECT_VALUES {
                 let stride = values.len().div_ceil(MAX_RATIOS).max(1);
                 let mut kept: Vec<f64> = (values.iter().step_by(stride))
