@@ -1296,6 +1296,8 @@ mod tests {
         let e = ScanEffects::estimate(&points, &labels, &sensor, ground, |_| false).unwrap();
         assert_eq!(e.response_source, ResponseSource::Surfaces);
         assert_eq!(e.intensity.level_edges.len(), LEVELS - 1);
+        // ... pooled, so an inserted object takes no draw of its own (`scan` keeps its bytes).
+        assert!(e.intensity.objects.is_empty() && !objects.objects.is_empty());
         assert!(e.intensity.zero_share != objects.zero_share);
         assert!(e.ray_drop.runs.is_none());
     }
