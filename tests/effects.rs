@@ -257,6 +257,19 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
         "12",
     ]);
     assert!(v.contains("12 scans re-generated"), "{v}");
+    // ... and the run whose objects each read as one real object (a draw of its own).
+    let v = run_ok(&[
+        "verify",
+        "--dataset",
+        s(&like_cars),
+        "--base",
+        s(&base),
+        "--modelnet",
+        s(&modelnet),
+        "--sample",
+        "12",
+    ]);
+    assert!(v.contains("12 scans re-generated"), "{v}");
 }
 
 #[test]
