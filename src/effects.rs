@@ -20,7 +20,8 @@
 //! **Ray drop** (`RayDrop`): how often a ring's laser fires at a surface and gets nothing back,
 //! from the holes in the scan's own surfaces; object points are lost at that rate. With
 //! `scan-objects` the intensity response and the holes (`HoleRuns`, ring by ring) are read on
-//! the scan's real objects instead.
+//! the scan's real objects instead, and each inserted object reads as one real object of its
+//! range and size does (`ObjectResponse`: its zeros and spread, whole).
 //!
 //! **Firing-azimuth jitter** (`AzimuthJitter`): how far a ring's returns stray in azimuth from
 //! an even step, from the second differences of its azimuths; object points whose azimuths are
