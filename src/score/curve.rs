@@ -96,6 +96,17 @@ pub fn point_metrics_by_run(
     neg: &[&[u32]],
     per_run: bool,
 ) -> (PointMetrics, Vec<Option<f64>>) {
+    let (m, run_ap, _) = curve_pass(pos, neg, per_run);
+    (m, run_ap)
+}
+
+/// [`point_metrics_by_run`], with the number of ROC points drop_intermediate kept (0 without
+/// negatives), for the tests' oracle.
+fn curve_pass(
+    pos: &[&[u32]],
+    neg: &[&[u32]],
+    per_run: bool,
+) -> (PointMetrics, Vec<Option<f64>>, u64) {
     assert!(
         pos.len() <= MAX_RUNS && neg.len() <= MAX_RUNS,
         "at most {MAX_RUNS} runs a side"
@@ -117,7 +128,7 @@ pub fn point_metrics_by_run(
         0
     };
     if np == 0 {
-        return (m, vec![None; runs]);
+        return (m, vec![None; runs], 0);
     }
     let mut walk = Walk::new(np, nn, &pos[..runs]);
     for_each_sorted_chunk(pos, neg, |chunk| walk.chunk(chunk));
@@ -133,7 +144,7 @@ pub fn point_metrics_by_run(
         .map(|k| (!pos[k].is_empty()).then(|| 100.0 * run_ap[k].value()))
         .collect();
     if nn == 0 {
-        return (m, run_ap); // sklearn: FPR undefined without negatives
+        return (m, run_ap, 0); // sklearn: FPR undefined without negatives
     }
     window.finish(&mut roc);
     m.auroc = Some(100.0 * roc.auc.value());
@@ -141,7 +152,7 @@ pub fn point_metrics_by_run(
         m.fpr95 = Some(100.0 * f);
         m.threshold = Some(score_of(t) as f64);
     }
-    (m, run_ap)
+    (m, run_ap, roc.kept)
 }
 
 /// Every key of the runs, tagged with its side and run (`key << 4 | tag`), handed to `f` in
@@ -149,7 +160,7 @@ pub fn point_metrics_by_run(
 /// by bucket: one counting pass on the keys' top 16 bits, one scatter that packs each key's low
 /// 16 bits with its tag into 4 bytes, then each bucket sorted on those 16 bits while it is in
 /// cache and handed on at once (the pooled keys are written once, and never merged).
-fn for_each_sorted_chunk(pos: &[&[u32]], neg: &[&[u32]], mut f: impl FnMut(&[u64])) {
+fn for_each_sorted_chunk(pos: &[&[u32]], neg: &[&[u32]], mut f: impl FnMut(Chunk)) {
     let runs: Vec<(&[u32], u64)> = (pos.iter().enumerate())
         .map(|(k, r)| (*r, POSITIVE | k as u64))
         .chain(neg.iter().enumerate().map(|(k, r)| (*r, k as u64)))
@@ -161,7 +172,7 @@ fn for_each_sorted_chunk(pos: &[&[u32]], neg: &[&[u32]], mut f: impl FnMut(&[u64
             all.extend(r.iter().map(|&k| (u64::from(k) << 4) | tag));
         }
         radsort::sort(&mut all);
-        f(&all);
+        f(Chunk::Tagged(&all));
         return;
     }
     let mut start = vec![0usize; BUCKETS + 1];
@@ -182,16 +193,35 @@ fn for_each_sorted_chunk(pos: &[&[u32]], neg: &[&[u32]], mut f: impl FnMut(&[u64
             next[b] += 1;
         }
     }
-    let (mut tmp, mut chunk) = (Vec::new(), Vec::new());
+    let mut tmp = Vec::new();
     for b in 0..BUCKETS {
         let bucket = &mut packed[start[b]..start[b + 1]];
         if bucket.is_empty() {
             continue;
         }
         sort_packed(bucket, &mut tmp);
-        chunk.clear();
-        chunk.extend(bucket.iter().map(|&p| ((b as u64) << 20) | u64::from(p)));
-        f(&chunk);
+        f(Chunk::Packed {
+            high: (b as u64) << 20,
+            keys: bucket,
+        });
+    }
+}
+
+/// Tagged keys (`key << 4 | tag`) in ascending key order: all of them, or one bucket's packed
+/// keys (low 16 key bits above the tag) under its top 16 key bits, walked as they lie.
+#[derive(Clone, Copy)]
+enum Chunk<'a> {
+    Tagged(&'a [u64]),
+    Packed { high: u64, keys: &'a [u32] },
+}
+
+impl Chunk<'_> {
+    #[cfg(test)]
+    fn tagged(&self) -> Vec<u64> {
+        match *self {
+            Chunk::Tagged(k) => k.to_vec(),
+            Chunk::Packed { high, keys } => keys.iter().map(|&p| high | u64::from(p)).collect(),
+        }
     }
 }
 
@@ -266,25 +296,56 @@ impl Walk {
                 auc: Sum::default(),
                 last: (0.0, 0.0),
                 fpr95: None,
+                kept: 0,
             },
             window: RocWindow::default(),
         }
     }
 
     /// Tagged keys in ascending order, all of each key among them.
-    fn chunk(&mut self, keys: &[u64]) {
+    fn chunk(&mut self, chunk: Chunk) {
+        match chunk {
+            Chunk::Tagged(keys) => self.walk(keys, |k| k),
+            Chunk::Packed { high, keys } => self.walk(keys, |p| high | u64::from(p)),
+        }
+    }
+
+    /// [`Walk::chunk`] on keys that `tagged` turns into `key << 4 | tag`.
+    #[inline(always)]
+    fn walk<T: Copy>(&mut self, keys: &[T], tagged: impl Fn(T) -> u64) {
+        let at = |i: usize| tagged(keys[i]);
         let mut i = 0;
         while i < keys.len() {
-            let key = keys[i] >> 4;
+            // On a straight stretch of single negatives, every point between the stretch's
+            // ends is one drop_intermediate drops: only the counts and the window's last two
+            // points move (nearly every threshold of a real method's curve is one).
+            if self.window.on_unit_negative_step() {
+                let start = i;
+                while i < keys.len()
+                    && at(i) & POSITIVE == 0
+                    && (i + 1 == keys.len() || at(i + 1) >> 4 != at(i) >> 4)
+                {
+                    self.seen[(at(i) & 15) as usize] += 1;
+                    i += 1;
+                }
+                if i > start {
+                    self.fp += (i - start) as u64;
+                    let before = (i - start >= 2).then(|| (at(i - 2) >> 4) as u32);
+                    self.window
+                        .slide_negatives(self.fp, self.tp, before, (at(i - 1) >> 4) as u32);
+                    continue;
+                }
+            }
+            let key = at(i) >> 4;
             let tp_before = self.tp;
             loop {
-                let tag = keys[i] & 15;
+                let tag = at(i) & 15;
                 self.seen[tag as usize] += 1;
                 let positive = tag >> 3;
                 self.tp += positive;
                 self.fp += 1 - positive;
                 i += 1;
-                if i == keys.len() || keys[i] >> 4 != key {
+                if i == keys.len() || at(i) >> 4 != key {
                     break;
                 }
             }
@@ -350,6 +411,25 @@ impl RocWindow {
         self.b = q;
     }
 
+    /// Whether the last step was one negative (fps +1, tps +0) between two points past the
+    /// first: a next point one more negative on is then dropped.
+    #[inline]
+    fn on_unit_negative_step(&self) -> bool {
+        self.seen == 2 && self.b.0 - self.a.0 == 1 && self.b.1 == self.a.1
+    }
+
+    /// After [`RocWindow::on_unit_negative_step`], as `point` of single negatives one after
+    /// another ending at `(fp, tp, last)` (`before`: the key of the one before the last, None
+    /// for a stretch of one): each drops the point before it, none is kept.
+    #[inline]
+    fn slide_negatives(&mut self, fp: u64, tp: u64, before: Option<u32>, last: u32) {
+        self.a = match before {
+            Some(k) => (fp - 1, tp, k),
+            None => self.b,
+        };
+        self.b = (fp, tp, last);
+    }
+
     /// The last point (a lone point was kept as the first).
     fn finish(&self, roc: &mut Roc) {
         if self.seen == 2 {
@@ -366,6 +446,8 @@ struct Roc {
     auc: Sum,
     last: (f64, f64),
     fpr95: Option<(f64, u32)>,
+    /// Points kept.
+    kept: u64,
 }
 
 impl Roc {
@@ -373,6 +455,7 @@ impl Roc {
         if self.nn == 0 {
             return;
         }
+        self.kept += 1;
         let (f, r) = (fp as f64 / self.nn as f64, tp as f64 / self.np as f64);
         let (pf, pt) = self.last;
         self.auc.add((f - pf) * (r + pt) / 2.0);
@@ -489,8 +572,9 @@ mod tests {
             let mut got: Vec<u64> = Vec::new();
             let mut spans: Vec<(u64, u64)> = Vec::new();
             for_each_sorted_chunk(&[p], &[n0, n1, n2], |chunk| {
+                let chunk = chunk.tagged();
                 spans.push((chunk[0] >> 4, chunk[chunk.len() - 1] >> 4));
-                got.extend_from_slice(chunk);
+                got.extend_from_slice(&chunk);
             });
             assert!(
                 got.windows(2).all(|w| w[0] >> 4 <= w[1] >> 4),
@@ -540,7 +624,7 @@ mod tests {
     /// sklearn's `_binary_clf_curve`, `roc_curve(drop_intermediate=True)`, `auc` and
     /// `average_precision_score` written out on the pooled points, fully sorted, as arrays: the
     /// oracle for the chunked pass (only the sum's compensation and the terms are shared).
-    fn sklearn_on_arrays(pos: &[Vec<u32>], neg: &[Vec<u32>]) -> PointMetrics {
+    fn sklearn_on_arrays(pos: &[Vec<u32>], neg: &[Vec<u32>]) -> (PointMetrics, u64) {
         let mut all: Vec<(u32, bool)> = pos.iter().flatten().map(|&k| (k, true)).collect();
         all.extend(neg.iter().flatten().map(|&k| (k, false)));
         all.sort_unstable();
@@ -593,14 +677,15 @@ mod tests {
             }
             (pf, pt) = (f, r);
         }
-        PointMetrics {
+        let m = PointMetrics {
             auroc: Some(100.0 * auc.value()),
             fpr95: fpr95.map(|(f, _)| 100.0 * f),
             ap: Some(100.0 * ap.value()),
             threshold: fpr95.map(|(_, t)| score_of(t) as f64),
             positives: np,
             negatives: nn,
-        }
+        };
+        (m, keep.len() as u64)
     }
 
     #[test]
@@ -616,11 +701,17 @@ mod tests {
                 m.negatives,
             )
         };
-        // Coarse grids give ties within and across runs; fine ones give long negative stretches.
-        // The last cases hold more than BUCKETED_FROM keys: the sort goes by bucket.
-        for (case, grid) in [4u64, 64, 1 << 20].into_iter().cycle().take(15).enumerate() {
+        // Coarse grids give ties within and across runs; fine ones give long negative stretches
+        // (walked as stretches); a 1/4096 grid, stretches broken by ties and positives. The
+        // last cases hold more than BUCKETED_FROM keys: the sort goes by bucket.
+        for (case, grid) in [4u64, 64, 4096, 1 << 20]
+            .into_iter()
+            .cycle()
+            .take(20)
+            .enumerate()
+        {
             let runs = 1 + case % 5;
-            let big = usize::from(case >= 12);
+            let big = usize::from(case >= 16);
             let mut draw = |n: usize, bias: u64| -> Vec<u32> {
                 (0..n)
                     .map(|_| key(((next() % grid + bias) as f32 / grid as f32).min(1.5)))
@@ -639,11 +730,24 @@ mod tests {
             if pos.iter().all(Vec::is_empty) {
                 continue;
             }
-            let want = sklearn_on_arrays(&pos, &neg);
+            let (want, want_kept) = sklearn_on_arrays(&pos, &neg);
             let p: Vec<&[u32]> = pos.iter().map(Vec::as_slice).collect();
             let n: Vec<&[u32]> = neg.iter().map(Vec::as_slice).collect();
-            let (got, _) = point_metrics_by_run(&p, &n, true);
+            let (got, run_ap, kept) = curve_pass(&p, &n, true);
             assert_eq!(bits(got), bits(want), "case {case}, grid {grid}");
+            // Each run's AP is the oracle's on the pair alone.
+            for (k, ap) in run_ap.iter().enumerate() {
+                let pair = (!pos[k].is_empty())
+                    .then(|| sklearn_on_arrays(&pos[k..=k], &neg[k..=k]).0.ap.unwrap());
+                assert_eq!(
+                    ap.map(f64::to_bits),
+                    pair.map(f64::to_bits),
+                    "case {case}, run {k}"
+                );
+            }
+            // The same ROC points kept: on a level stretch a point kept or dropped wrongly
+            // changes the sums by rounding at most, which the bits above may not show.
+            assert_eq!(kept, want_kept, "case {case}, grid {grid}");
         }
     }
 }
