@@ -601,16 +601,20 @@ impl ObjectDraw<'_> {
     pub fn draw(&self, expected: f64, range: f64, rng: &mut impl rand::Rng) -> f64 {
         match *self {
             ObjectDraw::Pooled(r) => r.draw(expected, range, rng),
-            ObjectDraw::Like { zero_share, ratios } => {
-                let u: f64 = rng.random();
-                let k = rng.random_range(0..ratios.len().max(1));
-                if u < zero_share || ratios.is_empty() {
-                    0.0
-                } else {
-                    expected * ratios[k]
-                }
-            }
+            ObjectDraw::Like { zero_share, ratios } => read_with(zero_share, ratios, expected, rng),
         }
+    }
+}
+
+/// 0 with probability `zero_share`, else `expected` times one of `ratios` drawn uniformly (two
+/// draws, both always taken; 0 without ratios).
+fn read_with(zero_share: f64, ratios: &[f64], expected: f64, rng: &mut impl rand::Rng) -> f64 {
+    let u: f64 = rng.random();
+    let k = rng.random_range(0..ratios.len().max(1));
+    if u < zero_share || ratios.is_empty() {
+        0.0
+    } else {
+        expected * ratios[k]
     }
 }
 
@@ -707,14 +711,14 @@ impl IntensityResponse {
     /// object's value would have been without the sensor is not in the scan. None with fewer
     /// than `MIN_OBJECT_RETURNS` returns or `MIN_BIN_RETURNS` ratios.
     fn estimate_on_objects(points: &[Point], object_of: &[Option<u32>]) -> Option<Self> {
-        let mut means: std::collections::BTreeMap<u32, (f64, usize)> = Default::default();
-        for (p, o) in points.iter().zip(object_of) {
-            if let Some(o) = o.filter(|_| p[3] > 0.0 && range_m(p) >= MIN_RANGE_M) {
-                let m = means.entry(o).or_default();
-                m.0 += p[3] as f64;
-                m.1 += 1;
-            }
-        }
+        let seen = object_returns(points, object_of);
+        // Each object's mean over its positive values, summed in point order.
+        let means: std::collections::BTreeMap<u32, (f64, usize)> = (seen.iter())
+            .map(|(&o, e)| {
+                let positive = e.values.iter().filter(|&&v| v > 0.0);
+                (o, (positive.clone().sum(), positive.count()))
+            })
+            .collect();
         let bins = RESPONSE_RANGES_M.len();
         let (mut zeros, mut counts) = (vec![0usize; bins], vec![0usize; bins]);
         let mut ratios: Vec<Vec<f64>> = vec![Vec::new(); bins];
@@ -755,7 +759,7 @@ impl IntensityResponse {
             zero_share,
             returns,
             ratios: kept_ratios(ratios, &all_ratios),
-            objects: object_responses(points, object_of),
+            objects: object_responses(seen),
         })
     }
 
@@ -803,22 +807,25 @@ impl IntensityResponse {
     pub fn draw(&self, expected: f64, range: f64, rng: &mut impl rand::Rng) -> f64 {
         let b = range_bin(range);
         let p0 = self.zero_share[b][level_bin(&self.level_edges, expected)];
-        let u: f64 = rng.random();
-        let ratios = &self.ratios[b];
-        let k = rng.random_range(0..ratios.len().max(1));
-        if u < p0 || ratios.is_empty() {
-            0.0
-        } else {
-            expected * ratios[k]
-        }
+        read_with(p0, &self.ratios[b], expected, rng)
     }
 }
 
-/// Each real object of at least `MIN_OBJECT_POINTS` returns 2.5 m out or more, in label
-/// order.
-fn object_responses(points: &[Point], object_of: &[Option<u32>]) -> Vec<ObjectResponse> {
-    // (ranges, zeros, non-zero values) of each object.
-    let mut seen: std::collections::BTreeMap<u32, (Vec<f64>, usize, Vec<f64>)> = Default::default();
+/// One real object's returns 2.5 m out or more.
+#[derive(Default)]
+struct ObjectReturns {
+    ranges: Vec<f64>,
+    zeros: usize,
+    /// Its non-zero values, in point order.
+    values: Vec<f64>,
+}
+
+/// Each real object's returns 2.5 m out or more, by label.
+fn object_returns(
+    points: &[Point],
+    object_of: &[Option<u32>],
+) -> std::collections::BTreeMap<u32, ObjectReturns> {
+    let mut seen: std::collections::BTreeMap<u32, ObjectReturns> = Default::default();
     for (p, o) in points.iter().zip(object_of) {
         let Some(o) = *o else { continue };
         let r = range_m(p);
@@ -826,16 +833,26 @@ fn object_responses(points: &[Point], object_of: &[Option<u32>]) -> Vec<ObjectRe
             continue;
         }
         let e = seen.entry(o).or_default();
-        e.0.push(r);
+        e.ranges.push(r);
         if p[3] == 0.0 {
-            e.1 += 1;
+            e.zeros += 1;
         } else {
-            e.2.push(p[3] as f64);
+            e.values.push(p[3] as f64);
         }
     }
-    (seen.into_iter())
-        .filter(|(_, (ranges, ..))| ranges.len() >= MIN_OBJECT_POINTS)
-        .map(|(_, (mut ranges, zeros, values))| {
+    seen
+}
+
+/// Each real object of at least `MIN_OBJECT_POINTS` returns, in label order.
+fn object_responses(seen: std::collections::BTreeMap<u32, ObjectReturns>) -> Vec<ObjectResponse> {
+    (seen.into_values())
+        .filter(|e| e.ranges.len() >= MIN_OBJECT_POINTS)
+        .map(|e| {
+            let ObjectReturns {
+                mut ranges,
+                zeros,
+                values,
+            } = e;
             // Summed in point order, as the pooled response's means are.
             let (sum, n) = (values.iter().sum::<f64>(), values.len());
             let ratios = if n >= MIN_OBJECT_VALUES {

@@ -245,31 +245,21 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
     again.extend(["--sequences", "00", "--sampling", "raycast-moving"]);
     let e = run_err(&again);
     assert!(e.contains("sensor_effects"), "{e}");
-    let v = run_ok(&[
-        "verify",
-        "--dataset",
-        s(&rough),
-        "--base",
-        s(&base),
-        "--modelnet",
-        s(&modelnet),
-        "--sample",
-        "12",
-    ]);
-    assert!(v.contains("12 scans re-generated"), "{v}");
-    // ... and the run whose objects each read as one real object (a draw of its own).
-    let v = run_ok(&[
-        "verify",
-        "--dataset",
-        s(&like_cars),
-        "--base",
-        s(&base),
-        "--modelnet",
-        s(&modelnet),
-        "--sample",
-        "12",
-    ]);
-    assert!(v.contains("12 scans re-generated"), "{v}");
+    // ... as it does the run whose objects each read as one real object (a draw of its own).
+    for run in [&rough, &like_cars] {
+        let v = run_ok(&[
+            "verify",
+            "--dataset",
+            s(run),
+            "--base",
+            s(&base),
+            "--modelnet",
+            s(&modelnet),
+            "--sample",
+            "12",
+        ]);
+        assert!(v.contains("12 scans re-generated"), "{v}");
+    }
 }
 
 #[test]
