@@ -7,9 +7,13 @@ use std::path::Path;
 
 use crate::error::{Error, Result};
 use crate::io::atomic::write_atomic;
+use crate::io::mapped::Mapped;
 
 /// One LiDAR return as stored in a SemanticKITTI scan: x, y, z (m), intensity.
 pub type Point = [f32; 4];
+
+/// A scan's record, as its errors name it.
+const SCAN_RECORD: &str = "point (x, y, z, intensity)";
 
 /// One return of a raw nuScenes sweep: x, y, z, intensity, ring index.
 pub type SweepPoint = [f32; 5];
@@ -70,15 +74,6 @@ fn read_pod_into<T: bytemuck::Pod>(
     Ok(Ok(()))
 }
 
-/// A raw little-endian float32 file into `out` (reused from call to call); `Err(size)` when
-/// the size is not a multiple of 4 bytes.
-pub fn read_f32_file_into(
-    path: &Path,
-    out: &mut Vec<f32>,
-) -> Result<std::result::Result<(), usize>> {
-    read_pod_into(path, out)
-}
-
 fn read_records<const N: usize>(path: &Path, what: &str) -> Result<Vec<[f32; N]>>
 where
     [f32; N]: bytemuck::Pod,
@@ -92,20 +87,29 @@ fn read_records_into<const N: usize>(path: &Path, what: &str, out: &mut Vec<[f32
 where
     [f32; N]: bytemuck::Pod,
 {
-    let record = 4 * N;
     if let Err(size) = read_pod_into(path, out)? {
-        return Err(Error::invalid(
-            path,
-            format!("size {size} bytes is not a multiple of the {record}-byte {what} record (truncated file?)"),
-        ));
+        return Err(not_whole_points::<N>(path, what, size));
     }
-    if out.is_empty() {
+    check_points(path, what, out)
+}
+
+fn not_whole_points<const N: usize>(path: &Path, what: &str, size: usize) -> Error {
+    let record = 4 * N;
+    Error::invalid(
+        path,
+        format!("size {size} bytes is not a multiple of the {record}-byte {what} record (truncated file?)"),
+    )
+}
+
+/// The checks on the points of a file, read or mapped: at least one, all finite.
+fn check_points<const N: usize>(path: &Path, what: &str, points: &[[f32; N]]) -> Result<()> {
+    if points.is_empty() {
         return Err(Error::invalid(path, format!("empty {what} file (0 bytes)")));
     }
-    if let Some(i) = first_non_finite(out) {
+    if let Some(i) = first_non_finite(points) {
         return Err(Error::invalid(
             path,
-            format!("point {i} has a non-finite value {:?}", out[i]),
+            format!("point {i} has a non-finite value {:?}", points[i]),
         ));
     }
     Ok(())
@@ -113,7 +117,7 @@ where
 
 /// Read a SemanticKITTI-format scan.
 pub fn read_scan(path: &Path) -> Result<Vec<Point>> {
-    read_records::<4>(path, "point (x, y, z, intensity)")
+    read_records::<4>(path, SCAN_RECORD)
 }
 
 /// Read a raw nuScenes `LIDAR_TOP/*.pcd.bin` sweep (5 floats per point; the fifth is the ring).
@@ -129,14 +133,25 @@ pub fn read_labels(path: &Path) -> Result<Vec<Label>> {
 }
 
 fn read_labels_into(path: &Path, out: &mut Vec<Label>) -> Result<()> {
-    match read_pod_into::<Label>(path, out)? {
-        Err(size) => Err(Error::invalid(
-            path,
-            format!("size {size} bytes is not a multiple of 4 (uint32 labels; truncated file?)"),
-        )),
-        Ok(()) if out.is_empty() => Err(Error::invalid(path, "empty label file (0 bytes)")),
-        Ok(()) => Ok(()),
+    if let Err(size) = read_pod_into::<Label>(path, out)? {
+        return Err(not_whole_labels(path, size));
     }
+    check_labels(path, out)
+}
+
+fn not_whole_labels(path: &Path, size: usize) -> Error {
+    Error::invalid(
+        path,
+        format!("size {size} bytes is not a multiple of 4 (uint32 labels; truncated file?)"),
+    )
+}
+
+/// The check on the words of a label file, read or mapped: at least one.
+fn check_labels(path: &Path, labels: &[Label]) -> Result<()> {
+    if labels.is_empty() {
+        return Err(Error::invalid(path, "empty label file (0 bytes)"));
+    }
+    Ok(())
 }
 
 /// Read a label-format file that must hold one entry per point of `scan` (`what` names it in
@@ -155,12 +170,21 @@ fn read_labels_for_into(
     out: &mut Vec<Label>,
 ) -> Result<()> {
     read_labels_into(path, out)?;
-    if out.len() != points {
+    check_label_count(path, what, scan, out.len(), points)
+}
+
+fn check_label_count(
+    path: &Path,
+    what: &str,
+    scan: &Path,
+    labels: usize,
+    points: usize,
+) -> Result<()> {
+    if labels != points {
         return Err(Error::invalid(
             path,
             format!(
-                "{} {what} but the scan {} has {points} points",
-                out.len(),
+                "{labels} {what} but the scan {} has {points} points",
                 scan.display()
             ),
         ));
@@ -182,8 +206,19 @@ pub fn read_labeled_scan_into(
     points: &mut Vec<Point>,
     label_buf: &mut Vec<Label>,
 ) -> Result<()> {
-    read_records_into(scan, "point (x, y, z, intensity)", points)?;
+    read_records_into(scan, SCAN_RECORD, points)?;
     read_labels_for_into(labels, "labels", scan, points.len(), label_buf)
+}
+
+/// As `read_labeled_scan`, read in place (mapped, no copy), with the same checks.
+pub fn map_labeled_scan(scan: &Path, labels: &Path) -> Result<(Mapped<Point>, Mapped<Label>)> {
+    let points = Mapped::<Point>::open(scan)?
+        .map_err(|size| not_whole_points::<4>(scan, SCAN_RECORD, size))?;
+    check_points(scan, SCAN_RECORD, &points)?;
+    let l = Mapped::<Label>::open(labels)?.map_err(|size| not_whole_labels(labels, size))?;
+    check_labels(labels, &l)?;
+    check_label_count(labels, "labels", scan, l.len(), points.len())?;
+    Ok((points, l))
 }
 
 // The file formats are little-endian; on such hosts the in-memory layout is the file layout.

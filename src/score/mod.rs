@@ -14,7 +14,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::io::{read_labeled_scan, read_labeled_scan_into, read_labels_for, Label, Point};
+use crate::io::{map_labeled_scan, read_labeled_scan, read_labels_for, Label, Point};
 use crate::layout::{list_scans, ScanRef};
 use crate::manifest::{BaseLayout, LabelTable};
 
@@ -22,7 +22,7 @@ use cluster::{cluster, Clustering, ThresholdRule};
 use curve::{key, point_metrics_by_run, PointMetrics, Pool};
 use miou::{Confusion, SemanticMetrics};
 use object::{match_scan, object_metrics, ObjectCounts, ObjectMetrics};
-use predictions::{check_score_count, read_scores, read_scores_into, Method};
+use predictions::{check_score_count, read_scores, scan_scores, Method};
 
 pub const MIN_RANGE_M: f32 = 2.5;
 pub const MAX_RANGE_M: f32 = 50.0;
@@ -543,11 +543,10 @@ pub fn stu_range(p: &Point) -> f32 {
     (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt()
 }
 
-/// A worker's buffers, reused from scan to scan: no allocation, zeroing or page faults per scan.
+/// A worker's buffer for parsed scores, reused from scan to scan: no allocation, zeroing or
+/// page faults per scan (scans, labels and `.bin` scores are read in place).
 #[derive(Default)]
 struct ScanBuffers {
-    points: Vec<Point>,
-    labels: Vec<Label>,
     scores: Vec<f32>,
 }
 
@@ -560,8 +559,8 @@ fn score_scan(
     pools: &mut [PointPools],
     buf: &mut ScanBuffers,
 ) -> Result<Vec<Partial>> {
-    read_labeled_scan_into(&s.scan, &s.labels, &mut buf.points, &mut buf.labels)?;
-    let (points, labels) = (&buf.points, &buf.labels);
+    let (points, labels) = map_labeled_scan(&s.scan, &s.labels)?;
+    let (points, labels): (&[Point], &[Label]) = (&points, &labels);
     let anomaly = |l: &Label| l.semantic() == ds.anomaly_label;
     let range = |k: usize| stu_range(&points[k]);
     let semantic = |k: usize| labels[k].semantic();
@@ -578,8 +577,8 @@ fn score_scan(
     for (m, pools) in methods.iter().zip(pools.iter_mut()) {
         let path = m.score_path(s)?;
         if scored {
-            read_scores_into(&path, points.len(), &mut buf.scores)?;
-            pools.add_scan(points, labels, ds.anomaly_label, &buf.scores);
+            let scores = scan_scores(&path, points.len(), &mut buf.scores)?;
+            pools.add_scan(points, labels, ds.anomaly_label, &scores);
         } else {
             check_score_count(&path, points.len())?;
         }

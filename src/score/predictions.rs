@@ -3,9 +3,11 @@
 //! instance predictions `<dir>/<seq>/<id>.label`.
 
 use std::collections::BTreeSet;
+use std::ops::Deref;
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
+use crate::io::Mapped;
 use crate::layout::ScanRef;
 
 pub struct Method {
@@ -184,48 +186,63 @@ pub fn check_score_count(path: &Path, points: usize) -> Result<()> {
     read_scores(path, points).map(|_| ())
 }
 
-/// `f` on the bytes of the file at `path`, read into this thread's buffer, which is reused
-/// from file to file: a fresh allocation of a score file's size is an mmap, paid for in page
-/// faults on every read.
+/// `f` of a file's bytes, read in place.
 fn with_file<T>(path: &Path, f: impl FnOnce(&[u8]) -> Result<T>) -> Result<T> {
-    use std::io::Read;
-    thread_local! {
-        static BYTES: std::cell::RefCell<Vec<u8>> = const { std::cell::RefCell::new(Vec::new()) };
-    }
-    BYTES.with_borrow_mut(|bytes| {
-        bytes.clear();
-        std::fs::File::open(path)
-            .and_then(|mut file| file.read_to_end(bytes))
-            .map_err(|e| Error::io(path, e))?;
-        f(bytes)
-    })
+    let bytes = Mapped::<u8>::open(path)?.unwrap_or_else(|_| unreachable!("every size is bytes"));
+    f(&bytes)
 }
 
 /// Scores of one scan as float32 (as the STU script casts them), checked against the point count.
 pub fn read_scores(path: &Path, points: usize) -> Result<Vec<f32>> {
     let mut v = Vec::new();
-    read_scores_into(path, points, &mut v)?;
-    Ok(v)
+    let scores = scan_scores(path, points, &mut v)?;
+    Ok(match scores {
+        ScanScores::Mapped(m) => m.to_vec(),
+        ScanScores::Parsed(_) => v,
+    })
 }
 
-/// As [`read_scores`], into a buffer reused from scan to scan.
-pub fn read_scores_into(path: &Path, points: usize, out: &mut Vec<f32>) -> Result<()> {
+/// One scan's scores as [`read_scores`] checks them: a `.bin` file read in place, any other
+/// parsed into `buf` (reused from scan to scan).
+pub enum ScanScores<'a> {
+    Mapped(Mapped<f32>),
+    Parsed(&'a [f32]),
+}
+
+impl Deref for ScanScores<'_> {
+    type Target = [f32];
+    fn deref(&self) -> &[f32] {
+        match self {
+            ScanScores::Mapped(m) => m,
+            ScanScores::Parsed(v) => v,
+        }
+    }
+}
+
+/// [`ScanScores`] of the file at `path`, which must hold `points` finite scores.
+pub fn scan_scores<'a>(
+    path: &Path,
+    points: usize,
+    buf: &'a mut Vec<f32>,
+) -> Result<ScanScores<'a>> {
     if path.extension().and_then(|e| e.to_str()) == Some("bin") {
-        if let Err(size) = crate::io::read_f32_file_into(path, out)? {
-            return Err(Error::invalid(
+        let scores = Mapped::<f32>::open(path)?.map_err(|size| {
+            Error::invalid(
                 path,
                 format!("size {size} bytes is not a multiple of 4 (float32 scores)"),
-            ));
-        }
-        if let Some(i) = out.iter().position(|s| !s.is_finite()) {
+            )
+        })?;
+        if let Some(i) = scores.iter().position(|s| !s.is_finite()) {
             return Err(Error::invalid(
                 path,
-                format!("score {i} is {} (scores must be finite)", out[i]),
+                format!("score {i} is {} (scores must be finite)", scores[i]),
             ));
         }
-        return check_count(path, out.len(), points);
+        check_count(path, scores.len(), points)?;
+        return Ok(ScanScores::Mapped(scores));
     }
-    with_file(path, |bytes| parse_scores(path, points, out, bytes))
+    with_file(path, |bytes| parse_scores(path, points, buf, bytes))?;
+    Ok(ScanScores::Parsed(buf))
 }
 
 fn parse_scores(path: &Path, points: usize, out: &mut Vec<f32>, bytes: &[u8]) -> Result<()> {
