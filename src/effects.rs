@@ -392,7 +392,7 @@ impl RayDrop {
 /// How far each ring's returns stray in azimuth from an even step, degrees. Three consecutive
 /// returns of a ring, each gap within a quarter step of one step, give the second difference
 /// of their azimuths, e = (a_c − a_b) − (a_b − a_a); with independent offsets of deviation σ per
-/// return, var e = 6 σ², so σ = 1.4826 MAD(e) / √6. (The half steps of a ring, a tenth of the
+/// return, var e = 6 σ², so σ = 1.4826 MAD(e) / √6. (The half steps of a ring, 15 % of the
 /// KITTI gaps, are left out: only whole steps are read.) A ring with fewer than `MIN_TRIPLES`
 /// triples takes the median σ of the rings that have them; a scan stored firing by firing has
 /// σ 0, its objects take the real firings' beams.

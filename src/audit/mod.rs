@@ -53,6 +53,12 @@ pub fn detectors() -> Vec<Detector> {
             score: azimuth_gap_regularity,
         },
         Detector {
+            name: "half-step",
+            rule: "no file-order neighbour half a step away in azimuth (0.3-0.7 of the scan's \
+                   median gap): real rings fire at half steps now and then",
+            score: no_half_step,
+        },
+        Detector {
             name: "smoothness",
             rule: "-distance from the chord of its two file-order neighbours",
             score: smoothness,
@@ -137,6 +143,36 @@ fn azimuth_gap_regularity(points: &[Point]) -> Vec<f32> {
         let (g1, g2) = (step(azimuth(a), azimuth(b)), step(azimuth(b), azimuth(c)));
         -(g2 - g1).abs()
     })
+}
+
+fn no_half_step(points: &[Point]) -> Vec<f32> {
+    let gaps: Vec<f64> = (points.windows(2))
+        .map(|w| step(azimuth(&w[0]), azimuth(&w[1])).abs())
+        .collect();
+    // The native step: the median gap between file-order neighbours (a scan stored ring by
+    // ring fires about once a step).
+    let native = if gaps.is_empty() {
+        0.0
+    } else {
+        let mut sorted = gaps.clone();
+        let mid = sorted.len() / 2;
+        *sorted.select_nth_unstable_by(mid, f64::total_cmp).1
+    };
+    if native <= 1e-9 {
+        return vec![0.0; points.len()];
+    }
+    let half = |g: &f64| (0.3..=0.7).contains(&(g / native));
+    (0..points.len())
+        .map(|i| {
+            let before = i > 0 && half(&gaps[i - 1]);
+            let after = gaps.get(i).is_some_and(half);
+            if before || after {
+                0.0
+            } else {
+                1.0
+            }
+        })
+        .collect()
 }
 
 fn smoothness(points: &[Point]) -> Vec<f32> {
@@ -612,6 +648,18 @@ mod tests {
         let reg = azimuth_gap_regularity(&pts);
         assert!(reg[2].abs() < 1e-6, "evenly spaced: {}", reg[2]);
         assert!(reg[72] < reg[2]);
+        // A half step between points 10 and 11 marks both; the rest are a whole step apart.
+        let mut stepped = pts[..72].to_vec();
+        for p in &mut stepped[11..] {
+            let a = (p[1] as f64).atan2(p[0] as f64) - 2.5f64.to_radians();
+            (p[0], p[1]) = (10.0 * a.cos() as f32, 10.0 * a.sin() as f32);
+        }
+        let half = no_half_step(&stepped);
+        assert_eq!(
+            (half[9], half[10], half[11], half[12]),
+            (1.0, 0.0, 0.0, 1.0)
+        );
+        assert_eq!(half.iter().filter(|&&h| h == 0.0).count(), 2);
         let smooth = smoothness(&pts);
         assert!(smooth[71] < smooth[2]);
         assert_eq!(nonzero_intensity(&pts)[4], 0.0);
