@@ -1,7 +1,7 @@
 //! Property tests of every reader of untrusted input (OFF and OBJ meshes, scans, labels,
 //! prediction scores as text, float32 and .npy), seeded with the real files in ../shared/data/real: whatever the bytes,
 //! a reader returns a value or an error naming the file; it never panics and never allocates
-//! what a header merely announces.
+//! what a header merely announces. The mapped reader `score` uses agrees with the copying one.
 
 mod common;
 
@@ -232,6 +232,15 @@ fn scan_label_and_score_readers_survive_mutated_real_files() {
             if let Ok((p, l)) = &both {
                 prop_assert_eq!(p.len(), l.len());
                 prop_assert!(p.iter().all(|q| q.iter().all(|v| v.is_finite())));
+            }
+            // `score` maps the files instead: the same points, or the same error.
+            match (&both, lidar_ood::io::map_labeled_scan(&pb, &pl)) {
+                (Ok((p, l)), Ok((mp, ml))) => {
+                    prop_assert_eq!(&p[..], &mp[..]);
+                    prop_assert_eq!(&l[..], &ml[..]);
+                }
+                (Err(a), Err(b)) => prop_assert_eq!(a.to_string(), b.to_string()),
+                (a, b) => prop_assert!(false, "read {:?}, mapped {:?}", a.is_ok(), b.is_ok()),
             }
             prop_assert!(names_file(
                 lidar_ood::score::predictions::read_scores(&pt, 3000),
