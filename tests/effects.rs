@@ -247,18 +247,7 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
     assert!(e.contains("sensor_effects"), "{e}");
     // ... as it does the run whose objects each read as one real object (a draw of its own).
     for run in [&rough, &like_cars] {
-        let v = run_ok(&[
-            "verify",
-            "--dataset",
-            s(run),
-            "--base",
-            s(&base),
-            "--modelnet",
-            s(&modelnet),
-            "--sample",
-            "12",
-        ]);
-        assert!(v.contains("12 scans re-generated"), "{v}");
+        assert_verify_regenerates(run, &base, &modelnet, 12, &[]);
     }
 }
 
@@ -324,6 +313,24 @@ fn range_image_objects_stray_in_azimuth_as_the_scans_returns_do() {
         assert!(rule["ap"].as_f64().unwrap() <= 2.0, "{rule}");
         assert!(rule["auroc"].as_f64().unwrap() <= 60.0, "{rule}");
     }
+    // The image's even columns fire once each; real rings fire half a step after the last for
+    // about a seventh of their gaps, and with effects the objects' rings fire as theirs do.
+    let half_rule = |r: &Value| find(&r["detectors"], "name", "half-step").clone();
+    let (one_a_column, fired) = (half_rule(&plain_rules), half_rule(&scan_rules));
+    eprintln!("half-step: plain {one_a_column}, scan {fired}");
+    assert!(
+        one_a_column["auroc"].as_f64().unwrap() > 60.0,
+        "{one_a_column}"
+    );
+    assert!(fired["auroc"].as_f64().unwrap() <= 56.0, "{fired}");
+    // The firings are the scan's stream's draws: verify regenerates them byte for byte.
+    assert_verify_regenerates(
+        &tmp.path().join("scan"),
+        &base,
+        &modelnet,
+        4,
+        &["--jobs", "2"],
+    );
     // The image's rows are not the rings: the paper's objects lie between them, and a rule
     // reading the rings off the file finds them; with effects they are on the rings' beams.
     let ring_rule = |r: &Value| find(&r["detectors"], "name", "ring-residual").clone();

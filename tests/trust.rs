@@ -138,17 +138,7 @@ fn verify_passes_a_clean_dataset_and_catches_tampering() {
     let out = run_ok(&verify_args(&clean));
     assert_eq!(out.lines().count(), 1, "{out}");
     assert!(out.contains(": ok: 10 scans"), "{out}");
-    let mut with_inputs = verify_args(&clean);
-    with_inputs.extend([
-        "--base",
-        s(&base),
-        "--modelnet",
-        s(&modelnet),
-        "--sample",
-        "4",
-    ]);
-    let out = run_ok(&with_inputs);
-    assert!(out.contains("4 scans re-generated"), "{out}");
+    assert_verify_regenerates(&clean, &base, &modelnet, 4, &[]);
 
     // A flipped byte in a scan.
     let t = dir.path().join("flipped");

@@ -2,6 +2,7 @@
 //! `range-image` (§4) judges that on the H x W range image, from the meshes' dense surface
 //! samples; `raycast` on the scan's native grid, one ray per cell (`native`).
 
+use crate::effects::HalfSteps;
 use crate::io::Point;
 use crate::manifest::PlacementRules;
 use crate::rings::SensorEstimate;
@@ -13,6 +14,7 @@ use super::native::NativeLayer;
 use super::occlude::{ObjectLayer, PlacedSurface};
 use super::order::StoredRings;
 use super::record::Rejection;
+use super::row_firings::fire_rows;
 use super::shade::BeamHit;
 use super::surface::{sample_surface, SurfaceSample};
 
@@ -138,6 +140,47 @@ impl Layer<'_> {
                 }
             }
             Layer::Raycast(layer) => layer.object_beams(k),
+        }
+    }
+
+    /// As `object_beams`, with the scan's firings (`--sensor-effects`): the range image's
+    /// object rows fired along their rings at the scan's native step and half steps
+    /// (`row_firings`), one draw a row and one a firing; the layers that already emit along
+    /// the scan's own firings emit as `object_beams` does.
+    pub fn object_beams_fired(
+        &self,
+        k: usize,
+        points: &[Point],
+        removed: &[u32],
+        half_steps: &HalfSteps,
+        (radius_m, min_visible): (f64, usize),
+        rng: &mut rand_chacha::ChaCha8Rng,
+    ) -> ObjectBeams {
+        let Layer::RangeImage {
+            layer,
+            sensor: Some(s),
+            firing: None,
+            ..
+        } = self
+        else {
+            return self.object_beams(k, points, removed);
+        };
+        let cells: Vec<(usize, f64, [f64; 3])> = layer.final_cells(k).collect();
+        let fired = fire_rows(layer.projection(), &cells, s, half_steps, radius_m, rng);
+        // An object the firings leave fewer points than its cells, and than placement asked
+        // of it (§3.4), emits a point per cell.
+        if fired.len() < cells.len().min(min_visible) {
+            return self.object_beams(k, points, removed);
+        }
+        let rings = (fired.iter())
+            .map(|f| s.nearest_ring(&[f.xyz[0], f.xyz[1], f.xyz[2], 0.0]) as u16)
+            .collect();
+        let (xyz, hits) = fired.into_iter().map(|f| (f.xyz, f.hit)).unzip();
+        ObjectBeams {
+            xyz,
+            hits,
+            rings,
+            replaces: None,
         }
     }
 }

@@ -22,6 +22,7 @@ pub mod place;
 pub mod project;
 pub mod record;
 pub mod rng;
+pub(crate) mod row_firings;
 pub mod sample;
 pub(crate) mod scan;
 pub(crate) mod shade;

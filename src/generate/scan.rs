@@ -499,7 +499,13 @@ fn reproject_and_shade(
     let response = scan.effects.map(|e| &e.intensity);
     (placements.iter().enumerate())
         .map(|(k, placement)| {
-            let beams = layer.object_beams(k, scan.points, removed);
+            let beams = match scan.effects {
+                Some(e) => {
+                    let limits = (ctx.rules.radius_m, ctx.rules.min_visible_points);
+                    layer.object_beams_fired(k, scan.points, removed, &e.half_steps, limits, rng)
+                }
+                None => layer.object_beams(k, scan.points, removed),
+            };
             let shaded = shade(ctx, &beams, placement, &scan.index.intensity, response, rng);
             match scan.effects {
                 Some(e) => {

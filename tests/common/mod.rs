@@ -169,6 +169,23 @@ pub fn generate_real(
 }
 
 /// `lidar-ood audit --dataset DATASET --json ...` with `extra` arguments, its report parsed.
+/// `verify` with the inputs re-generates `scans` scans of `dataset` to the same bytes (its
+/// `--sample`; `extra` options after), and says so.
+pub fn assert_verify_regenerates(
+    dataset: &Path,
+    base: &Path,
+    modelnet: &Path,
+    scans: usize,
+    extra: &[&str],
+) {
+    let sample = scans.to_string();
+    let mut args = vec!["verify", "--dataset", s(dataset), "--base", s(base)];
+    args.extend(["--modelnet", s(modelnet), "--sample", &sample]);
+    args.extend(extra);
+    let v = run_ok(&args);
+    assert!(v.contains(&format!("{scans} scans re-generated")), "{v}");
+}
+
 pub fn audit_json(dataset: &Path, extra: &[&str]) -> serde_json::Value {
     let json = dataset.with_extension("audit.json");
     let mut a = vec!["audit", "--dataset", s(dataset), "--json", s(&json)];
