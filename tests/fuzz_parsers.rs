@@ -254,3 +254,67 @@ fn scan_label_and_score_readers_survive_mutated_real_files() {
         })
         .unwrap();
 }
+
+/// Text scores read line by line with the standard library's parser, as the format promises:
+/// blank lines skipped, ASCII whitespace around a value ignored, each value parsed as float64
+/// and rounded once to float32; the first line that holds no finite number is the error.
+fn scores_line_by_line(text: &[u8]) -> Result<Vec<f32>, usize> {
+    let mut v = Vec::new();
+    for (no, line) in text.split(|&b| b == b'\n').enumerate() {
+        let t = line.trim_ascii();
+        if t.is_empty() {
+            continue;
+        }
+        let x: f64 = std::str::from_utf8(t)
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .filter(|x: &f64| x.is_finite())
+            .ok_or(no + 1)?;
+        v.push(x as f32);
+    }
+    Ok(v)
+}
+
+#[test]
+fn text_scores_read_in_place_as_line_by_line() {
+    let Some(real) = real_data() else { return };
+    let scan = std::fs::read(real.join("semantickitti/sequences/00/velodyne/000000.bin")).unwrap();
+    // The ways methods write scores: shortest round trip, fixed, np.savetxt's %.18e, CRLF,
+    // padded, with blank lines.
+    let text: String = (scan[..16 * 2000].chunks_exact(16).enumerate())
+        .map(|(k, p)| {
+            let v = f32::from_le_bytes(p[12..16].try_into().unwrap()) - 0.3;
+            match k % 6 {
+                0 => format!("{v}\n"),
+                1 => format!("{v:.6}\n"),
+                2 => format!("{:.18e}\n", v as f64),
+                3 => format!("{v}\r\n"),
+                4 => format!("  {v:e}\t\n"),
+                _ => format!("{v}\n\n"),
+            }
+        })
+        .collect();
+    let dir = tempfile::tempdir().unwrap();
+    runner(300)
+        .run(&mutations(), |ms| {
+            let t = apply(text.as_bytes(), &ms);
+            let pt = as_file(dir.path(), "s.txt", &t);
+            match scores_line_by_line(&t) {
+                Ok(v) => {
+                    let got = lidar_ood::score::predictions::read_scores(&pt, v.len());
+                    let got = got.map_err(|e| e.to_string());
+                    prop_assert!(got.is_ok(), "{:?}", got);
+                    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    prop_assert_eq!(bits(&got.unwrap()), bits(&v));
+                }
+                Err(line) => {
+                    let e = lidar_ood::score::predictions::read_scores(&pt, 0).unwrap_err();
+                    let e = e.to_string();
+                    prop_assert!(e.contains(&format!("line {line}:")), "line {}: {}", line, e);
+                    prop_assert!(e.contains("s.txt"), "{}", e);
+                }
+            }
+            Ok(())
+        })
+        .unwrap();
+}
