@@ -59,6 +59,12 @@ pub fn detectors() -> Vec<Detector> {
             score: no_half_step,
         },
         Detector {
+            name: "step-and-a-half",
+            rule: "a file-order neighbour a step and a half away in azimuth (1.3-1.7 of the \
+                   scan's median gap): real rings almost never show one",
+            score: step_and_a_half,
+        },
+        Detector {
             name: "smoothness",
             rule: "-distance from the chord of its two file-order neighbours",
             score: smoothness,
@@ -146,11 +152,24 @@ fn azimuth_gap_regularity(points: &[Point]) -> Vec<f32> {
 }
 
 fn no_half_step(points: &[Point]) -> Vec<f32> {
+    (neighbour_steps_in(points, 0.3, 0.7).into_iter())
+        .map(|h| if h { 0.0 } else { 1.0 })
+        .collect()
+}
+
+fn step_and_a_half(points: &[Point]) -> Vec<f32> {
+    (neighbour_steps_in(points, 1.3, 1.7).into_iter())
+        .map(|h| if h { 1.0 } else { 0.0 })
+        .collect()
+}
+
+/// Whether a point has a file-order neighbour `lo`-`hi` native steps away in azimuth, the
+/// native step the median gap between file-order neighbours (a scan stored ring by ring fires
+/// about once a step).
+fn neighbour_steps_in(points: &[Point], lo: f64, hi: f64) -> Vec<bool> {
     let gaps: Vec<f64> = (points.windows(2))
         .map(|w| step(azimuth(&w[0]), azimuth(&w[1])).abs())
         .collect();
-    // The native step: the median gap between file-order neighbours (a scan stored ring by
-    // ring fires about once a step).
     let native = if gaps.is_empty() {
         0.0
     } else {
@@ -159,19 +178,11 @@ fn no_half_step(points: &[Point]) -> Vec<f32> {
         *sorted.select_nth_unstable_by(mid, f64::total_cmp).1
     };
     if native <= 1e-9 {
-        return vec![0.0; points.len()];
+        return vec![false; points.len()];
     }
-    let half = |g: &f64| (0.3..=0.7).contains(&(g / native));
+    let within = |g: &f64| (lo..=hi).contains(&(g / native));
     (0..points.len())
-        .map(|i| {
-            let before = i > 0 && half(&gaps[i - 1]);
-            let after = gaps.get(i).is_some_and(half);
-            if before || after {
-                0.0
-            } else {
-                1.0
-            }
-        })
+        .map(|i| (i > 0 && within(&gaps[i - 1])) || gaps.get(i).is_some_and(within))
         .collect()
 }
 
@@ -648,18 +659,32 @@ mod tests {
         let reg = azimuth_gap_regularity(&pts);
         assert!(reg[2].abs() < 1e-6, "evenly spaced: {}", reg[2]);
         assert!(reg[72] < reg[2]);
+        // The ring's points from `from` on turned back half a step.
+        let back_from = |mut ring: Vec<Point>, from: usize| {
+            for p in &mut ring[from..] {
+                let a = (p[1] as f64).atan2(p[0] as f64) - 2.5f64.to_radians();
+                (p[0], p[1]) = (10.0 * a.cos() as f32, 10.0 * a.sin() as f32);
+            }
+            ring
+        };
         // A half step between points 10 and 11 marks both; the rest are a whole step apart.
-        let mut stepped = pts[..72].to_vec();
-        for p in &mut stepped[11..] {
-            let a = (p[1] as f64).atan2(p[0] as f64) - 2.5f64.to_radians();
-            (p[0], p[1]) = (10.0 * a.cos() as f32, 10.0 * a.sin() as f32);
-        }
+        let stepped = back_from(pts[..72].to_vec(), 11);
         let half = no_half_step(&stepped);
         assert_eq!(
             (half[9], half[10], half[11], half[12]),
             (1.0, 0.0, 0.0, 1.0)
         );
         assert_eq!(half.iter().filter(|&&h| h == 0.0).count(), 2);
+        // A step and a half between points 20 and 21 (point 21 of the whole-step ring left out).
+        let mut skipped = pts[..72].to_vec();
+        skipped.remove(21);
+        let skipped = back_from(skipped, 21);
+        let wide = step_and_a_half(&skipped);
+        assert_eq!(
+            (wide[19], wide[20], wide[21], wide[22]),
+            (0.0, 1.0, 1.0, 0.0)
+        );
+        assert_eq!(wide.iter().filter(|&&h| h == 1.0).count(), 2);
         let smooth = smoothness(&pts);
         assert!(smooth[71] < smooth[2]);
         assert_eq!(nonzero_intensity(&pts)[4], 0.0);
