@@ -279,6 +279,48 @@ fn check_native_dataset(base_root: &Path, out: &Path, anomaly: u16) -> usize {
     total
 }
 
+/// Of the gaps between file-order neighbours of one object on one turn (the output's own
+/// unfolding), the shares that are half a native step (0.3-0.7) and a step and a half
+/// (1.3-1.7), the native step the median gap between neighbours of a turn of the base scan;
+/// and how many gaps were read.
+fn object_ring_steps(base_root: &Path, out: &Path, anomaly: u16) -> (f64, f64, usize) {
+    let az = |p: &Point| (p[1] as f64).atan2(p[0] as f64).to_degrees();
+    let gap = |a: &Point, b: &Point| {
+        let d = (az(a) - az(b)).abs();
+        d.min(360.0 - d)
+    };
+    let (mut half, mut wide, mut n) = (0, 0, 0);
+    for (scan, label) in
+        lidar_ood::layout::list_scans(out, lidar_ood::manifest::BaseLayout::Semantickitti, None)
+            .unwrap()
+            .iter()
+            .map(|s| (s.scan.clone(), s.labels.clone()))
+    {
+        let rel = scan.strip_prefix(out).unwrap();
+        let base = read_scan(&base_root.join(rel)).unwrap();
+        let base_turns = turns_of(&base);
+        let mut steps: Vec<f64> = (1..base.len())
+            .filter(|&i| base_turns[i] == base_turns[i - 1])
+            .map(|i| gap(&base[i], &base[i - 1]))
+            .collect();
+        steps.sort_by(f64::total_cmp);
+        let step = steps[steps.len() / 2];
+        let (points, labels) = read_labeled_scan(&scan, &label).unwrap();
+        let turns = turns_of(&points);
+        for i in 1..points.len() {
+            let (a, b) = (&labels[i - 1], &labels[i]);
+            if a.semantic() != anomaly || a != b || turns[i] != turns[i - 1] {
+                continue;
+            }
+            let g = gap(&points[i], &points[i - 1]) / step;
+            n += 1;
+            half += usize::from((0.3..=0.7).contains(&g));
+            wide += usize::from((1.3..=1.7).contains(&g));
+        }
+    }
+    (half as f64 / n as f64, wide as f64 / n as f64, n)
+}
+
 #[test]
 fn raycast_objects_follow_the_beams_of_the_real_kitti_scans() {
     let Some(real) = real_data() else { return };
@@ -317,6 +359,18 @@ fn raycast_objects_follow_the_beams_of_the_real_kitti_scans() {
         "range-image objects only {:.2}x off the rings",
         range_image.residual_ratio
     );
+    // A ring fires half a step after the last for a seventh of its gaps, and its cell then
+    // holds two returns: both cast their rays, so the objects' rings step as the real ones do
+    // (with one ray a cell: 9 % half steps, and 8 % steps and a half where real rings have
+    // well under 1 %).
+    for mode in ["raycast", "raycast-moving"] {
+        let out = dir.path().join(mode);
+        let (half, wide, n) = object_ring_steps(&real.join("semantickitti"), &out, 2);
+        eprintln!("{mode}: object ring neighbours {half:.3} half steps, {wide:.3} a step and a half, of {n}");
+        assert!(n > 200, "{mode}: only {n} gaps");
+        assert!(half > 0.11, "{mode}: {half} half steps");
+        assert!(wide < 0.03, "{mode}: {wide} steps and a half");
+    }
     // The native-grid invariants, and verify regenerates the same bytes.
     let out = dir.path().join("raycast");
     let points = check_native_dataset(&real.join("semantickitti"), &out, 2);

@@ -1,6 +1,6 @@
 //! The object layer of the run's sampling mode: where the placed objects win over the scan.
 //! `range-image` (§4) judges that on the H x W range image, from the meshes' dense surface
-//! samples; `raycast` on the scan's native grid, one ray per cell (`native`).
+//! samples; `raycast` on the scan's native grid, one ray per cell and firing (`native`).
 
 use crate::effects::HalfSteps;
 use crate::io::Point;

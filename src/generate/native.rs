@@ -5,9 +5,12 @@
 //! can reach a placed object casts one ray, from its laser's offset origin along its beam,
 //! against the object's mesh; the hit is the object's point there. Where the cell holds a real
 //! return, the ray goes from the laser through it (the beam that fired there went through that
-//! point); elsewhere along the ring's model beam. Occlusion is §4's, per native cell: a real
-//! point of the cell nearer than the hit blocks it, the real points behind the hit are removed,
-//! and a cell without a hit keeps its points untouched.
+//! point); elsewhere along the ring's model beam. A ring that fired half a step after the last
+//! has two returns in a cell, two firings: where the cell's ray hits, a second goes through its
+//! other return (half a step or more from the first, near the beam), and returns from the object
+//! too if that lies in front of it. Occlusion is §4's, per native cell: a real point of the cell
+//! nearer than the hit blocks it, the real points behind the hit are removed, and a cell without
+//! a hit keeps its points untouched.
 
 use parry3d::math::{Isometry, Point as PPoint, Vector};
 use parry3d::query::{Ray, RayCast};
@@ -160,6 +163,10 @@ pub struct NativeLayer {
     /// (all of a cell's points once any proposal's sector covered it), and which point it is.
     scan_min: Vec<f64>,
     scan_nearest: Vec<u32>,
+    /// Per cell: the second nearest real point, and its distance: a ring that fired half a
+    /// step after the last has two returns in a cell, two firings.
+    scan_second_min: Vec<f64>,
+    scan_second: Vec<u32>,
     /// Per cell: how many of the scan's points (returns, and in a firing-order scan its
     /// no-return slots) are in it, saturating, and the last of them.
     slots: Vec<u8>,
@@ -173,11 +180,14 @@ pub struct NativeLayer {
     marked: Vec<bool>,
     owner: Vec<u16>,
     hit: Vec<Hit>,
+    /// Per cell, while an object owns it: the hit of the ray through the cell's second return.
+    second_hit: Vec<Option<Hit>>,
     /// Cells each committed object won (some may be stolen later by a nearer object).
     cells_of: Vec<Vec<u32>>,
     visible: Vec<usize>,
-    /// This attempt's hits, one per cell, in ring-major cell order.
-    trial: Vec<(u32, Hit)>,
+    /// This attempt's hits, one per cell, in ring-major cell order, each with the hit through
+    /// the cell's second return, if any.
+    trial: Vec<(u32, Hit, Option<Hit>)>,
     /// `raycast-moving`: the sweep's motion; rays start where the sensor was at their firing.
     motion: Option<SweepMotion>,
     /// `raycast-moving`: the scan's points as the sensor saw them (`seen_from_sensor`).
@@ -244,6 +254,10 @@ impl NativeLayer {
         self.scan_min.resize(n, f64::INFINITY);
         self.scan_nearest.clear();
         self.scan_nearest.resize(n, NO_CELL);
+        self.scan_second_min.clear();
+        self.scan_second_min.resize(n, f64::INFINITY);
+        self.scan_second.clear();
+        self.scan_second.resize(n, NO_CELL);
         self.slots.clear();
         self.slots.resize(n, 0);
         self.slot.clear();
@@ -253,6 +267,7 @@ impl NativeLayer {
         // A cell's hit is only read while an object owns it: stale ones need no clearing.
         if self.hit.len() < n {
             self.hit.resize(n, Hit::default());
+            self.second_hit.resize(n, None);
         }
         self.cells_of.clear();
         self.visible.clear();
@@ -285,8 +300,13 @@ impl NativeLayer {
         self.cell_of_point[i] = match self.grid.cell_of(ring, &points[i]) {
             Some((c, r)) => {
                 if r < self.scan_min[c] {
+                    self.scan_second_min[c] = self.scan_min[c];
+                    self.scan_second[c] = self.scan_nearest[c];
                     self.scan_min[c] = r;
                     self.scan_nearest[c] = i as u32;
+                } else if r < self.scan_second_min[c] {
+                    self.scan_second_min[c] = r;
+                    self.scan_second[c] = i as u32;
                 }
                 self.take_slot(c, i);
                 c as u32
@@ -318,7 +338,8 @@ impl NativeLayer {
     /// Try to add a placed object: cast the rays of every cell that can reach it. On success it
     /// becomes object number `id`; cells it wins from earlier objects are taken from them (they
     /// must keep `min_visible_points` cells). A hit whose written point lies past the radius
-    /// takes no part, so the visible count is the number of points the object emits.
+    /// takes no part, so the visible count is the number of cells the object emits from (a cell
+    /// its ring fired twice in emits two points).
     pub fn try_add(
         &mut self,
         object: &PlacedMesh,
@@ -344,7 +365,7 @@ impl NativeLayer {
         // and than any earlier object.
         let mut wins = 0usize;
         let mut stolen = vec![0usize; self.cells_of.len()];
-        for (c, hit) in &self.trial {
+        for (c, hit, _) in &self.trial {
             let c = *c as usize;
             if hit.range < self.scan_min[c] && (self.owner[c] == 0 || hit.range < self.hit[c].range)
             {
@@ -366,12 +387,13 @@ impl NativeLayer {
         }
         let id = self.cells_of.len();
         let mut cells = Vec::with_capacity(wins);
-        for (c, hit) in &self.trial {
+        for (c, hit, second) in &self.trial {
             let c = *c as usize;
             if hit.range < self.scan_min[c] && (self.owner[c] == 0 || hit.range < self.hit[c].range)
             {
                 self.owner[c] = (id + 1) as u16;
                 self.hit[c] = *hit;
+                self.second_hit[c] = *second;
                 cells.push(c as u32);
             }
         }
@@ -412,7 +434,7 @@ impl NativeLayer {
                 // centre, may lie on the object while the centre does not (its points are
                 // placed: the sector has a bucket of slack, more than a step).
                 for j in ring.steps_within(lo - 0.5 * ring.step, hi + 0.5 * ring.step) {
-                    let (mut o, mut d) = ring.beam(j);
+                    let (mut o, d) = ring.beam(j);
                     if let Some(m) = &self.motion {
                         let at = m.position_at(ring.offset + j as f64 * ring.step);
                         o[0] += at[0];
@@ -424,33 +446,38 @@ impl NativeLayer {
                     if self.firing_period.is_some() && self.slots[cell] != 1 {
                         continue;
                     }
-                    if let Some(&i) = self.scan_nearest.get(cell).filter(|&&i| i != NO_CELL) {
-                        let p = &points[i as usize];
-                        let v = [p[0] as f64 - o[0], p[1] as f64 - o[1], p[2] as f64 - o[2]];
-                        let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-                        if l > 0.0 && (v[0] * d[0] + v[1] * d[1] + v[2] * d[2]) >= min_cos * l {
-                            d = [v[0] / l, v[1] / l, v[2] / l];
-                        }
-                    }
-                    let Some((range, normal)) = to_model.cast(mesh, o, d) else {
+                    let hit_along = |d: [f64; 3]| {
+                        let (range, normal) = to_model.cast(mesh, o, d)?;
+                        let p = [0, 1, 2].map(|k| (o[k] + range * d[k]) as f32);
+                        (hypot(p[0] as f64, p[1] as f64) <= radius).then_some(Hit {
+                            range,
+                            point: p,
+                            direction: d,
+                            normal,
+                        })
+                    };
+                    let through = |i: u32| {
+                        (i != NO_CELL)
+                            .then(|| through_return(&points[i as usize], o, d, min_cos))
+                            .flatten()
+                    };
+                    let nearest = self.scan_nearest[cell];
+                    let Some(hit) = hit_along(through(nearest).unwrap_or(d)) else {
                         continue;
                     };
-                    let p = [
-                        o[0] + range * d[0],
-                        o[1] + range * d[1],
-                        o[2] + range * d[2],
-                    ];
-                    let point = [p[0] as f32, p[1] as f32, p[2] as f32];
-                    if hypot(point[0] as f64, point[1] as f64) > radius {
-                        continue;
-                    }
-                    let hit = Hit {
-                        range,
-                        point,
-                        direction: d,
-                        normal,
-                    };
-                    self.trial.push((cell as u32, hit));
+                    // A ring that fired half a step after the last has two returns in the
+                    // cell: the second firing's ray goes through the other one, and returns
+                    // from the object if that lies in front of it (a firing-order scan's slots
+                    // fire once).
+                    let other = self.scan_second[cell];
+                    let second = (self.firing_period.is_none()
+                        && other != NO_CELL
+                        && half_a_step_apart(points, nearest, other, ring.step))
+                    .then(|| through(other))
+                    .flatten()
+                    .and_then(hit_along)
+                    .filter(|h| h.range < self.scan_second_min[cell]);
+                    self.trial.push((cell as u32, hit, second));
                 }
             }
         }
@@ -478,11 +505,17 @@ impl NativeLayer {
     /// The points object `id` emits at the end, in cell order, with what shading needs, their
     /// rings and (firing order) the slots they take.
     pub fn object_beams(&self, id: usize) -> ObjectBeams {
-        let cells: Vec<u32> = self.final_cells(id).collect();
         let rings = &self.grid.rings;
+        let ring_of = |c: u32| (rings.partition_point(|r| r.base <= c as usize) - 1) as u16;
+        // Each cell's point, then the second firing's where its ring fired twice in it.
+        let cells: Vec<(u32, &Hit)> = (self.final_cells(id))
+            .flat_map(|c| {
+                let second = self.second_hit[c as usize].as_ref();
+                std::iter::once((c, &self.hit[c as usize])).chain(second.map(|h| (c, h)))
+            })
+            .collect();
         let (xyz, hits) = (cells.iter())
-            .map(|&c| {
-                let h = &self.hit[c as usize];
+            .map(|&(_, h)| {
                 let beam = BeamHit {
                     direction: h.direction,
                     range: h.range,
@@ -494,12 +527,10 @@ impl NativeLayer {
         ObjectBeams {
             xyz,
             hits,
-            rings: (cells.iter())
-                .map(|&c| (rings.partition_point(|r| r.base <= c as usize) - 1) as u16)
-                .collect(),
+            rings: cells.iter().map(|&(c, _)| ring_of(c)).collect(),
             replaces: self
                 .firing_period
-                .map(|_| cells.iter().map(|&c| self.slot[c as usize]).collect()),
+                .map(|_| cells.iter().map(|&(c, _)| self.slot[c as usize]).collect()),
         }
     }
 
@@ -535,6 +566,23 @@ impl NativeLayer {
         removed.sort_unstable();
         (removed, per_object)
     }
+}
+
+/// The unit direction from the laser at `o` through return `p`, when it lies within the angle
+/// of `min_cos` of the beam `d` (the return is the beam's); None otherwise.
+fn through_return(p: &Point, o: [f64; 3], d: [f64; 3], min_cos: f64) -> Option<[f64; 3]> {
+    let v = [p[0] as f64 - o[0], p[1] as f64 - o[1], p[2] as f64 - o[2]];
+    let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    (l > 0.0 && (v[0] * d[0] + v[1] * d[1] + v[2] * d[2]) >= min_cos * l)
+        .then(|| [v[0] / l, v[1] / l, v[2] / l])
+}
+
+/// Whether returns `a` and `b` of one cell lie a quarter of a `step` (radians) or more apart in
+/// azimuth: two firings, not one return seen twice.
+fn half_a_step_apart(points: &[Point], a: u32, b: u32, step: f64) -> bool {
+    let az = |i: u32| atan2(points[i as usize][1] as f64, points[i as usize][0] as f64);
+    let d = (az(a) - az(b)).abs();
+    d.min(std::f64::consts::TAU - d) >= 0.25 * step
 }
 
 /// What bounds the cells that can reach a placed object: its azimuth interval (split in two
