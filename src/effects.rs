@@ -417,11 +417,7 @@ impl AzimuthJitter {
 
     /// [`AzimuthJitter::estimate`] on the rings' points along their turns.
     fn estimate_on(points: &[Point], sensor: &SensorEstimate, turns: &Turns) -> Self {
-        // The signed gap from a to b along the turn, in (-180, 180].
-        let gap = |a: f64, b: f64| {
-            let d = b - a;
-            d - 360.0 * (d / 360.0).round()
-        };
+        let gap = Turns::signed_gap;
         let (sigma_deg, triples) = read_ring_azimuths(points, sensor, turns, |k, az| {
             let step = sensor.rings[k].azimuth_step_deg;
             let whole = |g: f64| (g.abs() / step - 1.0).abs() <= 0.25;
@@ -998,8 +994,7 @@ impl Turns {
         }
     }
 
-    /// The signed azimuth from a to b (degrees), in (-180, 180].
-    #[cfg(test)]
+    /// The signed azimuth from a to b (degrees) along the turn, in (-180, 180].
     fn signed_gap(a: f64, b: f64) -> f64 {
         let d = b - a;
         d - 360.0 * (d / 360.0).round()

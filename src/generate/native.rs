@@ -472,7 +472,7 @@ impl NativeLayer {
                     let other = self.scan_second[cell];
                     let second = (self.firing_period.is_none()
                         && other != NO_CELL
-                        && half_a_step_apart(points, nearest, other, ring.step))
+                        && two_firings_apart(points, nearest, other, ring.step))
                     .then(|| through(other))
                     .flatten()
                     .and_then(hit_along)
@@ -579,7 +579,7 @@ fn through_return(p: &Point, o: [f64; 3], d: [f64; 3], min_cos: f64) -> Option<[
 
 /// Whether returns `a` and `b` of one cell lie a quarter of a `step` (radians) or more apart in
 /// azimuth: two firings, not one return seen twice.
-fn half_a_step_apart(points: &[Point], a: u32, b: u32, step: f64) -> bool {
+fn two_firings_apart(points: &[Point], a: u32, b: u32, step: f64) -> bool {
     let az = |i: u32| atan2(points[i as usize][1] as f64, points[i as usize][0] as f64);
     let d = (az(a) - az(b)).abs();
     d.min(std::f64::consts::TAU - d) >= 0.25 * step
