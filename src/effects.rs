@@ -31,10 +31,11 @@
 //! the last (a phase shift of its firings: 15 % of the gaps on the real KITTI scans); the range
 //! image's object rows are fired along the ring as often (`generate::row_firings`).
 //!
-//! **Ring elevation** (`RingElevation`): the range image's even rows are not the rings; its
-//! object points are put on the beam of the ring they are written in, off it by as much as the
-//! ring's own returns stray. With `scan-objects`, in every mode, also off it as the scan's real
-//! objects' returns are at that ring and range (the beams' fit is the ground's).
+//! **Ring elevation** (`RingElevation`): the range image's even rows are not the rings, and the
+//! raycast modes' rays go through the returns behind the objects; in every mode an object point
+//! is put on the beam of the ring it is written in, off it as the ring's own returns at its
+//! range stray. With `scan-objects`, off it as the scan's real objects' returns are at that ring
+//! and range (the beams' fit is the ground's).
 
 use crate::io::{Label, Point};
 use crate::rings::{median, RingSource, SensorEstimate};
@@ -937,12 +938,18 @@ fn object_responses(seen: std::collections::BTreeMap<u32, ObjectReturns>) -> Vec
 /// Each range bin's ratios, sorted, at most `MAX_RATIOS` of them taken evenly; a bin of fewer
 /// than `MIN_BIN_RETURNS` takes `all`.
 fn kept_ratios(ratios: Vec<Vec<f64>>, all: &[f64]) -> Vec<Vec<f64>> {
-    (ratios.into_iter())
+    kept_evenly(ratios, all, MIN_BIN_RETURNS, MAX_RATIOS)
+}
+
+/// Each bin's values, sorted, at most `max` of them taken evenly; a bin of fewer than `min`
+/// takes `all`.
+fn kept_evenly(bins: Vec<Vec<f64>>, all: &[f64], min: usize, max: usize) -> Vec<Vec<f64>> {
+    (bins.into_iter())
         .map(|mut v| {
-            if v.len() < MIN_BIN_RETURNS {
+            if v.len() < min {
                 v = all.to_vec();
             }
-            let stride = v.len().div_ceil(MAX_RATIOS).max(1);
+            let stride = v.len().div_ceil(max).max(1);
             let mut kept: Vec<f64> = v.into_iter().step_by(stride).collect();
             kept.sort_by(f64::total_cmp);
             kept
@@ -1013,15 +1020,23 @@ const SPREAD_SAMPLES: usize = 256;
 /// How a scan's returns lie on its rings: each ring's beam model, seen from where the sensor
 /// was when the sweep's motion explains the rings (el = θ + h / R, `rings::SweepMotion`), from
 /// the origin otherwise (`Ring::elevation_at`), and how far the ring's returns stray from it in
-/// elevation (σ = 1.4826 MAD of their signed residuals, 2.5 m out or more, about
-/// `SPREAD_SAMPLES` returns a ring evenly over the scan). The paper's range image re-projects
-/// an object point at its row's centre, between the rings; with effects it is put on the beam
-/// of the ring it is written in, as the sensor would have seen it (`put_on_ring`).
+/// elevation, ring by ring and range bin by range bin (their signed residuals, 2.5 m out or
+/// more, about `SPREAD_SAMPLES` returns a ring evenly over the scan; σ = 1.4826 MAD of a
+/// ring's). The paper's range image re-projects an object point at its row's centre, between
+/// the rings; with effects it is put on the beam of the ring it is written in, as the sensor
+/// would have seen it (`put_on_ring`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RingElevation {
     model: RingModel,
     /// Per ring: σ of its returns' elevations about the model, rad.
     pub sigma_rad: Vec<f64>,
+    /// Per ring, per range bin (`OFFSET_RANGES_M`): the signed residuals of the ring's sampled
+    /// returns at that range, rad, sorted: how far off its beam the ring's returns lie there.
+    pub residual_rad: Vec<Vec<Vec<f64>>>,
+    /// Per range bin: every ring's sampled residuals there, sorted (at most
+    /// `MAX_SPREAD_SAMPLES`, taken evenly), for a (ring, bin) of fewer than
+    /// `MIN_CELL_RESIDUALS`; a bin of fewer than `MIN_OFFSET_RETURNS` takes all the bins'.
+    pub pooled_residual_rad: Vec<Vec<f64>>,
     /// `scan-objects`: per ring, per range bin (`OFFSET_RANGES_M`), how far the real objects'
     /// returns lie off the model, rad (`on_real_objects`); empty: on the beam.
     pub offset_rad: Vec<Vec<f64>>,
@@ -1033,6 +1048,11 @@ const OFFSET_RANGES_M: [f64; 11] = [
 ];
 /// A (ring, range bin) of fewer real-object returns takes the range bin's offset over all rings.
 const MIN_OFFSET_RETURNS: usize = 30;
+/// A range bin's pooled residuals are at most this many, taken evenly.
+const MAX_SPREAD_SAMPLES: usize = 1024;
+/// A (ring, range bin) of at least this many sampled returns lends their residuals; fewer, and
+/// the range bin's over all rings stand in.
+const MIN_CELL_RESIDUALS: usize = 16;
 
 fn offset_bin(r: f64) -> usize {
     OFFSET_RANGES_M
@@ -1067,6 +1087,8 @@ impl RingElevation {
         let mut ring = RingElevation {
             model,
             sigma_rad: Vec::new(),
+            residual_rad: Vec::new(),
+            pooled_residual_rad: Vec::new(),
             offset_rad: Vec::new(),
         };
         // Each ring's spread from up to about `SPREAD_SAMPLES` of its returns, evenly over the
@@ -1074,14 +1096,23 @@ impl RingElevation {
         let rings = sensor.rings.len();
         let stride = (points.len() / (SPREAD_SAMPLES * rings).max(1)).max(1);
         let mut residuals: Vec<Vec<f64>> = vec![Vec::new(); rings];
+        let bins = OFFSET_RANGES_M.len();
+        let mut by_cell: Vec<Vec<Vec<f64>>> = vec![vec![Vec::new(); bins]; rings];
         for (p, &k) in points.iter().zip(&sensor.ring_of).step_by(stride) {
             if range_m(p) < MIN_RANGE_M {
                 continue;
             }
             let (_, r, el, _) = ring.seen(p);
-            residuals[k as usize].push(el - ring.elevation(k as usize, r));
+            let d = el - ring.elevation(k as usize, r);
+            residuals[k as usize].push(d);
+            by_cell[k as usize][offset_bin(r)].push(d);
         }
         ring.sigma_rad = residuals.iter_mut().map(|v| mad_sigma(v)).collect();
+        ring.pooled_residual_rad = pooled_by_range(&by_cell);
+        for v in by_cell.iter_mut().flatten() {
+            v.sort_by(f64::total_cmp);
+        }
+        ring.residual_rad = by_cell;
         ring
     }
 
@@ -1159,14 +1190,32 @@ impl RingElevation {
     }
 
     /// Point `p` moved onto ring `k`'s beam at its range and azimuth as the sensor saw it, off
-    /// it by N(0, σ of the ring) in elevation (one draw).
+    /// it as one of the ring's returns at that range lies off it (one draw among the ring's
+    /// sampled residuals there, or the range bin's over all rings where the ring has too few);
+    /// with the real objects' offsets (`scan-objects`), by
+    /// their offset there and N(0, σ of the ring) (one draw). (Their own spread about those
+    /// offsets is narrower: each (ring, bin) holds a car or two, whose median it tracks; it put
+    /// the objects' median residual at 0.0055° against the real objects' 0.0085° on the real
+    /// KITTI scans, where the ring's σ gives 0.0101°.)
     pub fn put_on_ring(&self, p: &Point, k: usize, rng: &mut impl rand::Rng) -> [f32; 3] {
         let (o, r, _, az) = self.seen(p);
+        let b = offset_bin(r);
         let sigma = self.sigma_rad.get(k).copied().unwrap_or(0.0);
-        let offset = (self.offset_rad.get(k))
-            .map(|o| o[offset_bin(r)])
-            .unwrap_or(0.0);
-        let el = self.elevation(k, r) + offset + crate::math::gaussian(rng, sigma);
+        let off = match self.offset_rad.get(k) {
+            Some(o) => o[b] + crate::math::gaussian(rng, sigma),
+            None => {
+                let cell = (self.residual_rad.get(k)).map_or(&[][..], |c| c[b].as_slice());
+                let from = match cell.len() >= MIN_CELL_RESIDUALS {
+                    true => cell,
+                    false => (self.pooled_residual_rad.get(b)).map_or(&[][..], |v| v.as_slice()),
+                };
+                match from.len() {
+                    0 => 0.0,
+                    n => from[rng.random_range(0..n)],
+                }
+            }
+        };
+        let el = self.elevation(k, r) + off;
         let ((se, ce), (sa, ca)) = (crate::math::sin_cos(el), crate::math::sin_cos(az));
         [
             (o[0] + r * ce * ca) as f32,
@@ -1174,6 +1223,21 @@ impl RingElevation {
             (r * se) as f32,
         ]
     }
+}
+
+/// Per range bin, every ring's sampled residuals there, sorted, at most `MAX_SPREAD_SAMPLES` of
+/// them taken evenly; a bin of fewer than `MIN_OFFSET_RETURNS` takes all the bins'. A ring's
+/// returns do not stray alike at every range: on the real KITTI scans one 5-7.5 m out, the
+/// road's, lies 0.003° off its ring (median), one 10-15 m out, among cars and walls, 0.008°;
+/// one σ per ring put the range image's objects nearer their rings than the scan's returns at
+/// their range.
+fn pooled_by_range(by_cell: &[Vec<Vec<f64>>]) -> Vec<Vec<f64>> {
+    let bins = OFFSET_RANGES_M.len();
+    let by_bin: Vec<Vec<f64>> = (0..bins)
+        .map(|b| by_cell.iter().flat_map(|c| c[b].iter().copied()).collect())
+        .collect();
+    let all: Vec<f64> = by_bin.iter().flatten().copied().collect();
+    kept_evenly(by_bin, &all, MIN_OFFSET_RETURNS, MAX_SPREAD_SAMPLES)
 }
 
 /// 1.4826 × the median absolute deviation from the median: σ for Gaussian values.
@@ -1383,6 +1447,57 @@ mod tests {
         assert!(e.intensity.objects.is_empty() && !objects.objects.is_empty());
         assert!(e.intensity.zero_share != objects.zero_share);
         assert!(e.ray_drop.runs.is_none());
+    }
+
+    /// A synthetic scan whose returns are each moved off their ring in elevation by N(0, 0.002°)
+    /// nearer than 10 m and N(0, 0.008°) farther (the road near the car against the walls
+    /// beyond, as on the real KITTI scans): a point put on a ring at 6 m lies off it by the
+    /// first, at 20 m by the second, in every ring.
+    #[test]
+    fn a_point_put_on_a_ring_strays_as_the_scans_returns_at_its_range_do() {
+        use rand::SeedableRng;
+        let profile = SensorProfile::builtin("semantickitti").unwrap();
+        let (mut points, _) = synthetic_scan(&profile, 0, 1).unwrap();
+        let truth = |r: f64| if r < 10.0 { 0.002f64 } else { 0.008 };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for p in &mut points {
+            let (x, y, z) = (p[0] as f64, p[1] as f64, p[2] as f64);
+            let (d, r) = (x.hypot(y), (x * x + y * y + z * z).sqrt());
+            let el = z.atan2(d) + crate::math::gaussian(&mut rng, truth(r)).to_radians();
+            let (c, s) = (el.cos() * r / d, el.sin() * r);
+            [p[0], p[1], p[2]] = [(x * c) as f32, (y * c) as f32, s as f32];
+        }
+        let sensor = crate::rings::estimate(&points).unwrap();
+        let on = RingElevation::estimate(&points, &sensor);
+        assert!(matches!(on.model, RingModel::Still(_)));
+        let mut ratios: [Vec<f64>; 2] = [Vec::new(), Vec::new()];
+        for k in 0..sensor.rings.len() {
+            for (i, r) in [6.0f64, 20.0].into_iter().enumerate() {
+                let el = sensor.rings[k].elevation_at(r).to_radians();
+                let p = [(r * el.cos()) as f32, 0.0, (r * el.sin()) as f32, 0.0];
+                let mut off: Vec<f64> = (0..2000)
+                    .map(|_| {
+                        let q = on.put_on_ring(&p, k, &mut rng);
+                        let got = (q[2] as f64).atan2((q[0] as f64).hypot(q[1] as f64));
+                        (got - el).to_degrees()
+                    })
+                    .collect();
+                ratios[i].push(mad_sigma(&mut off) / truth(r));
+            }
+        }
+        for (r, v) in [6, 20].iter().zip(ratios.iter_mut()) {
+            let within = v.iter().filter(|x| (0.75..=1.33).contains(*x)).count();
+            let med = median(v).unwrap();
+            eprintln!(
+                "{r} m: median {med:.3}x the truth, {within} of {} rings within",
+                v.len()
+            );
+            assert!((0.9..=1.1).contains(&med), "{r} m: {med}x");
+            assert!(
+                within >= 58,
+                "{r} m: {within} of 64 rings near the truth: {v:?}"
+            );
+        }
     }
 
     /// The synthetic sensor's rings are exact (a laser's elevation is constant, seen from its

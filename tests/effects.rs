@@ -123,8 +123,9 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
     // Against the real surfaces at the same range, the bound: 0.8-1.25x on the
     // allowed ground the noise is read on, from 0.04x without effects (0.94x on the README's 30
     // scans; 0.84x against every real label, vegetation's and terrain's roughness among them);
-    // and the ring residual to the moving sensor's rings (0.82x there, 0.79x on these 12: the
-    // bound here guards against a regression, the 0.8 is met only on the 30).
+    // and the ring residual to the moving sensor's rings, the bound too (0.95x there,
+    // 0.91x on these 12: each object point lies off its ring as the ring's returns at its range
+    // do; 0.82x and 0.79x with the rays' own elevations).
     let surface = |d: &Path| {
         let f = lidar_ood::fidelity::measure(&base, d).unwrap();
         let n = f.surface_noise_mm.unwrap();
@@ -143,7 +144,7 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
     );
     assert!(plain_noise < 0.2, "{plain_noise}");
     assert!((0.8..=1.25).contains(&rough_noise), "{rough_noise}");
-    assert!((0.7..=1.25).contains(&rough_ring), "{rough_ring}");
+    assert!((0.8..=1.25).contains(&rough_ring), "{rough_ring}");
     // The objects now read 0 sometimes, and vary more, as the scan's sensor does at their
     // level (still far from the real cars, which are darker: PROTOCOL.md §5b).
     let cue =
@@ -177,7 +178,8 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
     // on the README's 30 scans.
     assert!(cue(&c, "return-rate", "auroc") <= 0.72);
     // ... and lie off their rings' beams as the real objects' returns do (the beams' fit is the
-    // ground's): 0.80 with the rays' own elevations, which are the road's behind them.
+    // ground's): 0.73 here with `scan`'s, the scan's returns' at their range (the road's
+    // mostly, which the beams' fit is nearest).
     both("ring-residual");
     assert!(cue(&c, "ring-residual", "auroc") < cue(&b, "ring-residual", "auroc"));
     assert!(cue(&c, "ring-residual", "auroc") <= 0.65);
@@ -339,4 +341,36 @@ fn range_image_objects_stray_in_azimuth_as_the_scans_returns_do() {
     assert!(between["ap"].as_f64().unwrap() > 20.0, "{between}");
     assert!(on["ap"].as_f64().unwrap() <= 2.0, "{on}");
     assert!(on["auroc"].as_f64().unwrap() <= 60.0, "{on}");
+}
+
+/// `raycast` casts from where the sweep started, so its objects lie off the moving sensor's
+/// rings and a rule reading the rings off the file finds them (AP over 5 %, `tests/audit.rs`;
+/// 16 % on the README's 30 scans). With effects every mode puts its object points on their
+/// ring's beam as the sensor saw it, off it as the ring's returns at their range lie: the
+/// rule then reads them no better than the scan's own returns, in both raycast modes.
+#[test]
+fn raycast_objects_lie_off_the_rings_as_the_scans_returns_do_with_effects() {
+    let Some(real) = real_data() else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    let base = cycled_real_base(&real, tmp.path(), "00", 12).unwrap();
+    let manifest = real_class_manifest(tmp.path(), 1.0);
+    let modelnet = real.join("modelnet");
+    for mode in ["raycast", "raycast-moving"] {
+        let out = tmp.path().join(mode);
+        let mut a = generate_cmd(s(&manifest), "multi", &base, &modelnet, &out);
+        a.extend([
+            "--sequences",
+            "00",
+            "--sampling",
+            mode,
+            "--sensor-effects",
+            "scan",
+        ]);
+        run_ok(&a);
+        let report = audit_json(&out, &[]);
+        let rule = find(&report["detectors"], "name", "ring-residual");
+        eprintln!("{mode} with effects: ring-residual {rule}");
+        assert!(rule["ap"].as_f64().unwrap() <= 2.0, "{mode}: {rule}");
+        assert!(rule["auroc"].as_f64().unwrap() <= 56.0, "{mode}: {rule}");
+    }
 }

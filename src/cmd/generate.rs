@@ -32,9 +32,9 @@ pub struct Args {
     sampling: Option<SamplingMode>,
     /// Sensor effects on the inserted objects: `none` (the paper's, default), `scan`
     /// (estimated per scan from the scan itself: range noise, intensity response, ray drop,
-    /// firing jitter and half steps; PROTOCOL.md §5b) or `scan-objects` (as `scan`, the
-    /// intensity response and ray drop read on the scan's real objects: their zeros, spread
-    /// and holes).
+    /// firing jitter, half steps and how far off the rings' beams its returns lie; PROTOCOL.md
+    /// §5b) or `scan-objects` (as `scan`, the intensity response, ray drop and offsets from
+    /// the beams read on the scan's real objects: their zeros, spread and holes).
     #[arg(long, default_value = "none")]
     sensor_effects: lidar_ood::effects::SensorEffects,
     #[command(flatten)]

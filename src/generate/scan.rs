@@ -264,13 +264,12 @@ impl Workspace {
                 // the scans that receive objects.
                 let sensor = rings::estimate_scan(points, tag, ctx.projection.h)?;
                 self.effects = effects(Some(&sensor))?;
-                // The rays follow the beams; objects that respond as the real ones do also lie
-                // off them as the real ones do.
+                // The rays follow the beams; with effects the objects' returns lie off them as
+                // the scan's returns at their range do (and, `scan-objects`, as the real
+                // objects' do), except in a firing-order scan, whose rays are its firings'.
                 let moving = ctx.sampling == SamplingMode::RaycastMoving;
-                let off_beams = (self.effects.as_ref()).is_some_and(|e| {
-                    e.response_source == ResponseSource::RealObjects
-                        && sensor.source != rings::RingSource::FiringOrder
-                });
+                let off_beams =
+                    self.effects.is_some() && sensor.source != rings::RingSource::FiringOrder;
                 let motion = (moving || off_beams)
                     .then(|| rings::sweep_motion(points, &sensor))
                     .flatten();
