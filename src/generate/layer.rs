@@ -172,9 +172,9 @@ impl Layer<'_> {
         if fired.len() < cells.len().min(min_visible) {
             return self.object_beams(k, points, removed);
         }
-        let rings = (fired.iter())
-            .map(|f| s.nearest_ring(&[f.xyz[0], f.xyz[1], f.xyz[2], 0.0]) as u16)
-            .collect();
+        // Each return is written in the turn of the ring that fired it (the one nearest its
+        // cell), whose beam it is then put on.
+        let rings = fired.iter().map(|f| f.ring as u16).collect();
         let (xyz, hits) = fired.into_iter().map(|f| (f.xyz, f.hit)).unzip();
         ObjectBeams {
             xyz,

@@ -22,6 +22,8 @@ use super::shade::BeamHit;
 pub struct RowFiring {
     pub xyz: [f32; 3],
     pub hit: BeamHit,
+    /// The ring that fired it.
+    pub ring: usize,
 }
 
 /// A firing at most this far (relative) from its cell's range along the cell's plane keeps
@@ -81,7 +83,7 @@ pub fn fire_rows(
                 next += 1;
             }
             if let Some(&(_, _, _, cell, range, normal)) = turn.get(next).filter(|c| c.1 == u) {
-                if let Some(f) = fire(proj, cell, x, range, normal, radius_m) {
+                if let Some(f) = fire(proj, cell, x, range, normal, radius_m, ring) {
                     out.push(f);
                 }
             }
@@ -93,8 +95,8 @@ pub fn fire_rows(
     out
 }
 
-/// The return of a firing at image coordinate `x` (columns) in `cell`: along its beam, on the
-/// plane through the cell's point with its normal.
+/// The return of `ring`'s firing at image coordinate `x` (columns) in `cell`: along its beam,
+/// on the plane through the cell's point with its normal.
 fn fire(
     proj: &Projection,
     cell: usize,
@@ -102,6 +104,7 @@ fn fire(
     range: f64,
     normal: [f64; 3],
     radius_m: f64,
+    ring: usize,
 ) -> Option<RowFiring> {
     let (el, _) = proj.cell_angles(cell);
     let az = std::f64::consts::PI * (1.0 - 2.0 * x / proj.w as f64);
@@ -122,6 +125,7 @@ fn fire(
             range: r,
             normal,
         },
+        ring,
     })
 }
 
@@ -185,6 +189,59 @@ mod tests {
             (fired.len() as f64 / expected - 1.0).abs() < 0.08,
             "{} returns",
             fired.len()
+        );
+    }
+
+    /// Each return carries the ring whose turn fired it (the one whose beam is nearest its
+    /// cell's centre), not the one nearest where it lands: on a steep surface a firing's range
+    /// moves off its cell's, and a ring with a vertical offset can then lie nearer it. Written in
+    /// that other ring's turn it would crowd that ring's own firings.
+    #[test]
+    fn a_return_is_written_in_the_turn_of_the_ring_that_fired_it() {
+        let proj = super::super::project::kitti();
+        let v = 20;
+        let e = proj.cell_angles(v * proj.w).0.to_degrees();
+        let ring = |elevation_deg: f64, vertical_offset_m: f64| crate::rings::Ring {
+            elevation_deg,
+            vertical_offset_m,
+            azimuth_step_deg: 360.0 / 2048.0,
+            azimuth_offset_deg: 0.0,
+            points: 2000,
+            median_residual_deg: 0.0,
+        };
+        // Ring 0 lies 0.01° above the row; ring 1, 0.0101° below it at 10 m, rises with range
+        // (a laser 5 cm below the origin) and is the nearer one from about 10.01 m out.
+        let h: f64 = -0.05;
+        let sensor = SensorEstimate {
+            rings: vec![
+                ring(e + 0.01, 0.0),
+                ring(e - 0.0101 - (h / 10.0).asin().to_degrees(), h),
+            ],
+            ring_of: Vec::new(),
+            source: crate::rings::RingSource::PointOrder,
+        };
+        // Cells 10 m out on surfaces turned 80° from their beams: ±0.9 % range across a cell.
+        let cells: Vec<(usize, f64, [f64; 3])> = (1000..1050)
+            .map(|u| {
+                let cell = v * proj.w + u;
+                let az = proj.cell_angles(cell).1 + 80f64.to_radians();
+                (cell, 10.0, [az.cos(), az.sin(), 0.0])
+            })
+            .collect();
+        let half = HalfSteps {
+            share: vec![0.0; 2],
+            gaps: vec![0; 2],
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let fired = fire_rows(&proj, &cells, &sensor, &half, 50.0, &mut rng);
+        assert!(fired.len() > 40, "{} returns", fired.len());
+        assert!(fired.iter().all(|f| f.ring == 0), "fired by ring 0");
+        let nearer_the_other = (fired.iter())
+            .filter(|f| sensor.nearest_ring(&[f.xyz[0], f.xyz[1], f.xyz[2], 0.0]) == 1)
+            .count();
+        assert!(
+            nearer_the_other > 5,
+            "{nearer_the_other} land nearer ring 1"
         );
     }
 }
