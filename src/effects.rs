@@ -94,9 +94,9 @@ pub struct ScanEffects {
     pub ray_drop: RayDrop,
     pub azimuth_jitter: AzimuthJitter,
     pub half_steps: HalfSteps,
-    /// The rings' beams, for the range image's points and (`scan-objects`) every mode's, off
-    /// them as the real objects' returns are (set by the layer when the scan is stored ring by
-    /// ring; None otherwise).
+    /// The rings' beams, for the object points of every mode, off them as the scan's returns
+    /// (`scan-objects`: its real objects') are (set by the layer; None for the range image of
+    /// a scan stored firing by firing, whose objects take its firings' own beams).
     pub on_rings: Option<RingElevation>,
     /// What the intensity response was read on.
     pub response_source: ResponseSource,

@@ -250,3 +250,70 @@ fn objects_take_the_slots_of_a_real_sweeps_firings_in_every_mode() {
         "only {objects} object points on the real sweep"
     );
 }
+
+/// `raycast` casts from where the sweep started, so on the real sweep (the car moved 0.43 m)
+/// its objects lie off the moving sensor's rings, and a rule reading the rings off the file
+/// finds them (AUROC 83 / AP 9 % on 30 copies, chance 1.1 %). With effects their points are put
+/// on their lasers' moving beams, off them as the laser's returns at their range lie, and still
+/// take the slots of the firings they hide: every other slot keeps its bytes.
+#[test]
+fn raycast_objects_on_a_real_sweep_lie_on_the_moving_sensors_rings_with_effects() {
+    let Some(real) = real_data() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let manifest = real_class_manifest_for(dir.path(), "nuscenes-ood", 1.0);
+    let base = dir.path().join("base");
+    convert_sweep(&real, &base, false);
+    let scene = base.join("0003");
+    for i in 1..12 {
+        for (sub, ext) in [("velodyne", "bin"), ("labels", "label")] {
+            std::fs::copy(
+                scene.join(format!("{sub}/000000.{ext}")),
+                scene.join(format!("{sub}/{i:06}.{ext}")),
+            )
+            .unwrap();
+        }
+    }
+    let stored = read_scan(&scene.join("velodyne/000000.bin")).unwrap();
+    let modelnet = real.join("modelnet");
+    let rule = |effects: &str| {
+        let out = dir.path().join(effects);
+        let mut a = generate_cmd(s(&manifest), "multi", &base, &modelnet, &out);
+        a.extend(["--sequences", "0003", "--sampling", "raycast"]);
+        a.extend(["--sensor-effects", effects]);
+        run_ok(&a);
+        let o = out.join("sequences/0003");
+        for i in 0..12 {
+            let (pts, labels) = lidar_ood::io::read_labeled_scan(
+                &o.join(format!("velodyne/{i:06}.bin")),
+                &o.join(format!("labels/{i:06}.label")),
+            )
+            .unwrap();
+            assert_eq!(pts.len(), stored.len(), "{effects}: the sweep's length");
+            for (k, (p, l)) in pts.iter().zip(&labels).enumerate() {
+                if l.semantic() != 100 {
+                    assert_eq!(p, &stored[k], "{effects}: slot {k} of scan {i} moved");
+                }
+            }
+        }
+        let report = audit_json(&out, &[]);
+        let d = report["detectors"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|d| d["name"] == "ring-residual")
+            .unwrap()
+            .clone();
+        eprintln!(
+            "raycast {effects}: ring-residual {d} (chance AP {})",
+            report["chance_ap"]
+        );
+        (d["auroc"].as_f64().unwrap(), d["ap"].as_f64().unwrap())
+    };
+    let (plain_auroc, plain_ap) = rule("none");
+    let (auroc, ap) = rule("scan");
+    assert!(
+        plain_auroc > 75.0 && plain_ap > 4.0,
+        "{plain_auroc} / {plain_ap}"
+    );
+    assert!(auroc <= 65.0 && ap <= 2.0, "{auroc} / {ap}");
+}

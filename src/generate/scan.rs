@@ -266,10 +266,10 @@ impl Workspace {
                 self.effects = effects(Some(&sensor))?;
                 // The rays follow the beams; with effects the objects' returns lie off them as
                 // the scan's returns at their range do (and, `scan-objects`, as the real
-                // objects' do), except in a firing-order scan, whose rays are its firings'.
+                // objects' do), seen from where the sensor was: `raycast` casts from where the
+                // sweep started, a firing-order sweep's rays too.
                 let moving = ctx.sampling == SamplingMode::RaycastMoving;
-                let off_beams =
-                    self.effects.is_some() && sensor.source != rings::RingSource::FiringOrder;
+                let off_beams = self.effects.is_some();
                 let motion = (moving || off_beams)
                     .then(|| rings::sweep_motion(points, &sensor))
                     .flatten();
