@@ -1192,11 +1192,11 @@ impl RingElevation {
     /// Point `p` moved onto ring `k`'s beam at its range and azimuth as the sensor saw it, off
     /// it as one of the ring's returns at that range lies off it (one draw among the ring's
     /// sampled residuals there, or the range bin's over all rings where the ring has too few);
-    /// with the real objects' offsets (`scan-objects`), by
-    /// their offset there and N(0, σ of the ring) (one draw). (Their own spread about those
-    /// offsets is narrower: each (ring, bin) holds a car or two, whose median it tracks; it put
-    /// the objects' median residual at 0.0055° against the real objects' 0.0085° on the real
-    /// KITTI scans, where the ring's σ gives 0.0101°.)
+    /// with the real objects' offsets (`scan-objects`), by their offset there and N(0, σ of the
+    /// ring), one draw. (The real objects' own spread about those offsets is narrower: a
+    /// (ring, bin) holds a car or two, whose median it tracks; drawn from it, the objects'
+    /// median residual was 0.0055° against the real objects' 0.0085° on the real KITTI scans,
+    /// where the ring's σ gives 0.0101°.)
     pub fn put_on_ring(&self, p: &Point, k: usize, rng: &mut impl rand::Rng) -> [f32; 3] {
         let (o, r, _, az) = self.seen(p);
         let b = offset_bin(r);
@@ -1205,9 +1205,10 @@ impl RingElevation {
             Some(o) => o[b] + crate::math::gaussian(rng, sigma),
             None => {
                 let cell = (self.residual_rad.get(k)).map_or(&[][..], |c| c[b].as_slice());
-                let from = match cell.len() >= MIN_CELL_RESIDUALS {
-                    true => cell,
-                    false => (self.pooled_residual_rad.get(b)).map_or(&[][..], |v| v.as_slice()),
+                let from = if cell.len() >= MIN_CELL_RESIDUALS {
+                    cell
+                } else {
+                    (self.pooled_residual_rad.get(b)).map_or(&[][..], |v| v.as_slice())
                 };
                 match from.len() {
                     0 => 0.0,
@@ -1452,7 +1453,8 @@ mod tests {
     /// A synthetic scan whose returns are each moved off their ring in elevation by N(0, 0.002°)
     /// nearer than 10 m and N(0, 0.008°) farther (the road near the car against the walls
     /// beyond, as on the real KITTI scans): a point put on a ring at 6 m lies off it by the
-    /// first, at 20 m by the second, in every ring.
+    /// first, at 20 m by the second (median over the rings within 10 %, nearly every ring
+    /// within 0.75-1.33x: a (ring, bin) lends 16 or more sampled residuals).
     #[test]
     fn a_point_put_on_a_ring_strays_as_the_scans_returns_at_its_range_do() {
         use rand::SeedableRng;
