@@ -14,8 +14,8 @@
 //!
 //! **The intensity response** (`IntensityResponse`): how often the scan reads exactly 0, by
 //! range and by the level its neighbours read, and how far a non-zero value lies from that
-//! level; an object point's Lambertian value is then its expectation, in place of the paper's
-//! Gaussian noise.
+//! level (by range and level too); an object point's Lambertian value is then its expectation,
+//! in place of the paper's Gaussian noise.
 //!
 //! **Ray drop** (`RayDrop`): how often a ring's laser fires at a surface and gets nothing back,
 //! from the holes in the scan's own surfaces; object points are lost at that rate. With
@@ -630,6 +630,12 @@ pub struct IntensityResponse {
     pub returns: Vec<[usize; LEVELS]>,
     /// Per range bin: sorted ratios of a non-zero return to its expected intensity.
     pub ratios: Vec<Vec<f64>>,
+    /// Per range bin and level bin (`b * LEVELS + l`): the same, of the returns of that level
+    /// (a bin of fewer than `MIN_BIN_RETURNS` takes its range bin's); empty when read on real
+    /// objects (one level). A dim return strays from its neighbours' level far more, relatively,
+    /// than a bright one: on the real KITTI scan 00/000000 the interquartile range of the ratios
+    /// is 0.53 of their median in the dimmest eighth of levels and 0.13-0.24 in the others.
+    pub level_ratios: Vec<Vec<f64>>,
     /// Read on real objects: each one's own response, which an inserted object takes whole
     /// (empty when read on the surfaces).
     pub objects: Vec<ObjectResponse>,
@@ -731,6 +737,7 @@ impl IntensityResponse {
         let bins = RESPONSE_RANGES_M.len();
         let (mut zeros, mut counts) = (vec![[0usize; LEVELS]; bins], vec![[0usize; LEVELS]; bins]);
         let mut ratios: Vec<Vec<f64>> = vec![Vec::new(); bins];
+        let mut by_level: Vec<Vec<f64>> = vec![Vec::new(); bins * LEVELS];
         for &(e, r, v) in &seen {
             let (b, l) = (range_bin(r), level_bin(&level_edges, e));
             counts[b][l] += 1;
@@ -738,9 +745,20 @@ impl IntensityResponse {
                 zeros[b][l] += 1;
             } else {
                 ratios[b].push(v / e);
+                by_level[b * LEVELS + l].push(v / e);
             }
         }
         let all_ratios: Vec<f64> = ratios.iter().flatten().copied().collect();
+        let ratios = kept_ratios(ratios, &all_ratios);
+        let level_ratios = (by_level.into_iter().enumerate())
+            .map(|(c, v)| {
+                if v.len() < MIN_BIN_RETURNS {
+                    ratios[c / LEVELS].clone()
+                } else {
+                    kept_evenly(vec![v], &[], 0, MAX_RATIOS).remove(0)
+                }
+            })
+            .collect();
         let zero_share = (0..bins)
             .map(|b| {
                 let (z, c): (usize, usize) = (zeros[b].iter().sum(), counts[b].iter().sum());
@@ -758,7 +776,8 @@ impl IntensityResponse {
             level_edges,
             zero_share,
             returns: counts,
-            ratios: kept_ratios(ratios, &all_ratios),
+            ratios,
+            level_ratios,
             objects: Vec::new(),
         })
     }
@@ -819,6 +838,7 @@ impl IntensityResponse {
             zero_share,
             returns,
             ratios: kept_ratios(ratios, &all_ratios),
+            level_ratios: Vec::new(),
             objects: object_responses(seen),
         })
     }
@@ -863,11 +883,15 @@ impl IntensityResponse {
     }
 
     /// What the sensor writes for a return of expected intensity `expected` at `range` m:
-    /// 0 with the scan's zero share there, else `expected` times one of the scan's ratios.
+    /// 0 with the scan's zero share there, else `expected` times one of the scan's ratios at
+    /// that range and level.
     pub fn draw(&self, expected: f64, range: f64, rng: &mut impl rand::Rng) -> f64 {
-        let b = range_bin(range);
-        let p0 = self.zero_share[b][level_bin(&self.level_edges, expected)];
-        read_with(p0, &self.ratios[b], expected, rng)
+        let (b, l) = (range_bin(range), level_bin(&self.level_edges, expected));
+        let ratios = self
+            .level_ratios
+            .get(b * LEVELS + l)
+            .unwrap_or(&self.ratios[b]);
+        read_with(self.zero_share[b][l], ratios, expected, rng)
     }
 }
 
@@ -1317,6 +1341,45 @@ mod tests {
         let draws: Vec<f64> = (0..4000).map(|_| r.draw(0.3, 15.0, &mut rng)).collect();
         let zeros = draws.iter().filter(|&&v| v == 0.0).count() as f64 / draws.len() as f64;
         assert!((zeros - truth).abs() < 0.03, "{zeros}");
+    }
+
+    /// A synthetic scan whose returns below the scan's median intensity stray from their
+    /// value by U(-60 %, 60 %) and those above by U(-10 %, 10 %): what is drawn for a dim
+    /// expectation strays as the dim returns do, for a bright one as the bright ones do.
+    #[test]
+    fn the_spread_of_a_value_about_its_level_is_read_level_by_level() {
+        use rand::{Rng, SeedableRng};
+        let profile = SensorProfile::builtin("semantickitti").unwrap();
+        let (mut points, _) = synthetic_scan(&profile, 0, 1).unwrap();
+        let mut values: Vec<f64> = points.iter().map(|p| p[3] as f64).collect();
+        let median_value = median(&mut values).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
+        for p in &mut points {
+            let a = if (p[3] as f64) < median_value {
+                0.6
+            } else {
+                0.1
+            };
+            p[3] *= (1.0 + a * rng.random_range(-1.0..1.0)) as f32;
+        }
+        let sensor = crate::rings::estimate(&points).unwrap();
+        let r = IntensityResponse::estimate(&points, &sensor).unwrap();
+        let spread = |expected: f64, rng: &mut rand_chacha::ChaCha8Rng| {
+            let mut v: Vec<f64> = (0..4000)
+                .map(|_| r.draw(expected, 15.0, rng))
+                .filter(|&v| v > 0.0)
+                .map(|v| v / expected)
+                .collect();
+            v.sort_by(f64::total_cmp);
+            let q = |f: f64| v[(f * v.len() as f64) as usize];
+            (q(0.75) - q(0.25)) / q(0.5)
+        };
+        let (lo, hi) = (r.level_edges[0] * 0.9, r.level_edges[LEVELS - 2] * 1.1);
+        let (dim, bright) = (spread(lo, &mut rng), spread(hi, &mut rng));
+        eprintln!("ratio IQR over median: dim {dim:.3}, bright {bright:.3}");
+        // U(-a, a) has an interquartile range of a; the neighbours' mean strays a little too.
+        assert!((0.5..0.9).contains(&dim), "dim {dim}");
+        assert!((0.08..0.2).contains(&bright), "bright {bright}");
     }
 
     /// Each real object's own response is kept (its zero share, its ratios to its mean), and
