@@ -631,8 +631,8 @@ pub struct IntensityResponse {
     /// Per range bin: sorted ratios of a non-zero return to its expected intensity.
     pub ratios: Vec<Vec<f64>>,
     /// Per range bin and level bin (`b * LEVELS + l`): the same, of the returns of that level
-    /// (a bin of fewer than `MIN_BIN_RETURNS` takes its range bin's); empty when read on real
-    /// objects (one level). A dim return strays from its neighbours' level far more, relatively,
+    /// (empty for a bin of fewer than `MIN_BIN_RETURNS`: its range bin's stand in); none when
+    /// read on real objects (one level). A dim return strays from its neighbours' level far more, relatively,
     /// than a bright one: on the real KITTI scan 00/000000 the interquartile range of the ratios
     /// is 0.53 of their median in the dimmest eighth of levels and 0.13-0.24 in the others.
     pub level_ratios: Vec<Vec<f64>>,
@@ -750,12 +750,13 @@ impl IntensityResponse {
         }
         let all_ratios: Vec<f64> = ratios.iter().flatten().copied().collect();
         let ratios = kept_ratios(ratios, &all_ratios);
-        let level_ratios = (by_level.into_iter().enumerate())
-            .map(|(c, v)| {
+        // A (range, level) bin of too few ratios is left empty: its range bin's stand in.
+        let level_ratios = (by_level.into_iter())
+            .map(|v| {
                 if v.len() < MIN_BIN_RETURNS {
-                    ratios[c / LEVELS].clone()
+                    Vec::new()
                 } else {
-                    kept_evenly(vec![v], &[], 0, MAX_RATIOS).remove(0)
+                    sorted_evenly(v, MAX_RATIOS)
                 }
             })
             .collect();
@@ -887,10 +888,10 @@ impl IntensityResponse {
     /// that range and level.
     pub fn draw(&self, expected: f64, range: f64, rng: &mut impl rand::Rng) -> f64 {
         let (b, l) = (range_bin(range), level_bin(&self.level_edges, expected));
-        let ratios = self
-            .level_ratios
-            .get(b * LEVELS + l)
-            .unwrap_or(&self.ratios[b]);
+        let ratios = match self.level_ratios.get(b * LEVELS + l) {
+            Some(v) if !v.is_empty() => v,
+            _ => &self.ratios[b],
+        };
         read_with(self.zero_share[b][l], ratios, expected, rng)
     }
 }
@@ -969,16 +970,16 @@ fn kept_ratios(ratios: Vec<Vec<f64>>, all: &[f64]) -> Vec<Vec<f64>> {
 /// takes `all`.
 fn kept_evenly(bins: Vec<Vec<f64>>, all: &[f64], min: usize, max: usize) -> Vec<Vec<f64>> {
     (bins.into_iter())
-        .map(|mut v| {
-            if v.len() < min {
-                v = all.to_vec();
-            }
-            let stride = v.len().div_ceil(max).max(1);
-            let mut kept: Vec<f64> = v.into_iter().step_by(stride).collect();
-            kept.sort_by(f64::total_cmp);
-            kept
-        })
+        .map(|v| sorted_evenly(if v.len() < min { all.to_vec() } else { v }, max))
         .collect()
+}
+
+/// At most `max` of `v`, taken evenly, sorted.
+fn sorted_evenly(v: Vec<f64>, max: usize) -> Vec<f64> {
+    let stride = v.len().div_ceil(max).max(1);
+    let mut kept: Vec<f64> = v.into_iter().step_by(stride).collect();
+    kept.sort_by(f64::total_cmp);
+    kept
 }
 
 fn range_bin(r: f64) -> usize {

@@ -57,14 +57,11 @@ fn plant_shortcuts(dataset: &Path) {
 fn no_trivial_rule_finds_the_objects_of_real_kitti_scans_by_value_or_order_but_planted_ones_do() {
     let Some(real) = real_data() else { return };
     let dir = tempfile::tempdir().unwrap();
-    let base = cycled_real_base(&real, dir.path(), "00", 12).unwrap();
-    let manifest = real_class_manifest(dir.path(), 1.0);
-    let modelnet = real.join("modelnet");
+    let inputs = real_kitti(&real, dir.path());
+    let base = inputs.base.clone();
     for mode in ["range-image", "raycast", "raycast-moving"] {
         let out = dir.path().join(mode);
-        let mut a = generate_cmd(s(&manifest), "multi", &base, &modelnet, &out);
-        a.extend(["--sequences", "00", "--sampling", mode]);
-        run_ok(&a);
+        inputs.generate(&out, mode, "none");
         // Read back by ring unfolding, an output scan has its base's rings.
         let base_sensor = lidar_ood::rings::estimate(
             &lidar_ood::io::read_scan(&base.join("sequences/00/velodyne/000000.bin")).unwrap(),
@@ -196,13 +193,10 @@ fn instances_in(labels: &Path, classes: &[u16]) -> usize {
 fn audit_base_compares_each_inserted_object_with_the_real_cars_of_its_base_scans() {
     let Some(real) = real_data() else { return };
     let dir = tempfile::tempdir().unwrap();
-    let base = cycled_real_base(&real, dir.path(), "00", 12).unwrap();
-    let manifest = real_class_manifest(dir.path(), 1.0);
+    let inputs = real_kitti(&real, dir.path());
+    let base = inputs.base.clone();
     let out = dir.path().join("moving");
-    let modelnet = real.join("modelnet");
-    let mut a = generate_cmd(s(&manifest), "multi", &base, &modelnet, &out);
-    a.extend(["--sequences", "00", "--sampling", "raycast-moving"]);
-    run_ok(&a);
+    inputs.generate(&out, "raycast-moving", "none");
     let png = dir.path().join("png");
     let report = audit_json(&out, &["--base", s(&base), "--png-dir", s(&png)]);
     let o = &report["objects"];

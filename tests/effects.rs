@@ -86,15 +86,9 @@ fn find<'a>(list: &'a Value, key: &str, name: &str) -> &'a Value {
 fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
     let Some(real) = real_data() else { return };
     let dir = tempfile::tempdir().unwrap();
-    let base = cycled_real_base(&real, dir.path(), "00", 12).unwrap();
-    let manifest = real_class_manifest(dir.path(), 1.0);
-    let modelnet = real.join("modelnet");
-    let generate = |out: &Path, effects: &str| {
-        let mut a = generate_cmd(s(&manifest), "multi", &base, &modelnet, out);
-        a.extend(["--sequences", "00", "--sampling", "raycast-moving"]);
-        a.extend(["--sensor-effects", effects]);
-        run_ok(&a)
-    };
+    let inputs = real_kitti(&real, dir.path());
+    let (base, modelnet) = (inputs.base.clone(), inputs.modelnet.clone());
+    let generate = |out: &Path, effects: &str| inputs.generate(out, "raycast-moving", effects);
     let (plain, rough) = (dir.path().join("plain"), dir.path().join("rough"));
     let like_cars = dir.path().join("like-cars");
     generate(&plain, "none");
@@ -243,7 +237,7 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
         !plain_ds.contains("sensor_effects"),
         "the paper's mode writes what it wrote"
     );
-    let mut again = generate_cmd(s(&manifest), "multi", &base, &modelnet, &rough);
+    let mut again = generate_cmd(s(&inputs.manifest), "multi", &base, &modelnet, &rough);
     again.extend(["--sequences", "00", "--sampling", "raycast-moving"]);
     let e = run_err(&again);
     assert!(e.contains("sensor_effects"), "{e}");
@@ -292,15 +286,11 @@ fn range_image_objects_stray_in_azimuth_as_the_scans_returns_do() {
     // The range image's even columns are a shortcut the azimuth-gap rule takes; with the
     // scan's jitter it finds the objects no better than chance allows.
     let tmp = tempfile::tempdir().unwrap();
-    let base = cycled_real_base(&real, tmp.path(), "00", 12).unwrap();
-    let manifest = real_class_manifest(tmp.path(), 1.0);
-    let modelnet = real.join("modelnet");
+    let inputs = real_kitti(&real, tmp.path());
+    let (base, modelnet) = (inputs.base.clone(), inputs.modelnet.clone());
     let rules = |effects: &str| {
         let out = tmp.path().join(effects);
-        let mut a = generate_cmd(s(&manifest), "multi", &base, &modelnet, &out);
-        a.extend(["--sequences", "00", "--sampling", "range-image"]);
-        a.extend(["--sensor-effects", effects]);
-        run_ok(&a);
+        inputs.generate(&out, "range-image", effects);
         audit(&out, &base)
     };
     let (plain_rules, scan_rules) = (rules("none"), rules("scan"));
@@ -352,21 +342,10 @@ fn range_image_objects_stray_in_azimuth_as_the_scans_returns_do() {
 fn raycast_objects_lie_off_the_rings_as_the_scans_returns_do_with_effects() {
     let Some(real) = real_data() else { return };
     let tmp = tempfile::tempdir().unwrap();
-    let base = cycled_real_base(&real, tmp.path(), "00", 12).unwrap();
-    let manifest = real_class_manifest(tmp.path(), 1.0);
-    let modelnet = real.join("modelnet");
+    let inputs = real_kitti(&real, tmp.path());
     for mode in ["raycast", "raycast-moving"] {
         let out = tmp.path().join(mode);
-        let mut a = generate_cmd(s(&manifest), "multi", &base, &modelnet, &out);
-        a.extend([
-            "--sequences",
-            "00",
-            "--sampling",
-            mode,
-            "--sensor-effects",
-            "scan",
-        ]);
-        run_ok(&a);
+        inputs.generate(&out, mode, "scan");
         let report = audit_json(&out, &[]);
         let rule = find(&report["detectors"], "name", "ring-residual");
         eprintln!("{mode} with effects: ring-residual {rule}");

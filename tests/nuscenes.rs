@@ -277,10 +277,9 @@ fn raycast_objects_on_a_real_sweep_lie_on_the_moving_sensors_rings_with_effects(
     let modelnet = real.join("modelnet");
     let rule = |effects: &str| {
         let out = dir.path().join(effects);
-        let mut a = generate_cmd(s(&manifest), "multi", &base, &modelnet, &out);
-        a.extend(["--sequences", "0003", "--sampling", "raycast"]);
-        a.extend(["--sensor-effects", effects]);
-        run_ok(&a);
+        generate_multi(
+            &manifest, &base, &modelnet, &out, "0003", "raycast", effects,
+        );
         let o = out.join("sequences/0003");
         for i in 0..12 {
             let (pts, labels) = lidar_ood::io::read_labeled_scan(

@@ -152,6 +152,54 @@ pub fn real_class_manifest_for(dir: &Path, builtin: &str, fraction: f64) -> Path
     p
 }
 
+/// `generate` of the multi split of sequence `seq` in sampling `mode` with sensor `effects`;
+/// returns the summary line.
+pub fn generate_multi(
+    manifest: &Path,
+    base: &Path,
+    modelnet: &Path,
+    out: &Path,
+    seq: &str,
+    mode: &str,
+    effects: &str,
+) -> String {
+    let mut a = generate_cmd(s(manifest), "multi", base, modelnet, out);
+    a.extend([
+        "--sequences",
+        seq,
+        "--sampling",
+        mode,
+        "--sensor-effects",
+        effects,
+    ]);
+    run_ok(&a)
+}
+
+/// The inputs of the tests that audit real KITTI scans: the two labelled real scans cycled to
+/// 12 of sequence 00, a manifest from [`real_class_manifest`] (every scan anomalous) and the
+/// real ModelNet sample, all but the sample in `dir`.
+pub struct RealKitti {
+    pub base: PathBuf,
+    pub manifest: PathBuf,
+    pub modelnet: PathBuf,
+}
+
+pub fn real_kitti(real: &Path, dir: &Path) -> RealKitti {
+    RealKitti {
+        base: cycled_real_base(real, dir, "00", 12).unwrap(),
+        manifest: real_class_manifest(dir, 1.0),
+        modelnet: real.join("modelnet"),
+    }
+}
+
+impl RealKitti {
+    /// [`generate_multi`] of its scans into `out`.
+    pub fn generate(&self, out: &Path, mode: &str, effects: &str) -> String {
+        let (m, b, mn) = (&self.manifest, &self.base, &self.modelnet);
+        generate_multi(m, b, mn, out, "00", mode, effects)
+    }
+}
+
 /// `generate` on the two labelled real KITTI scans (sequence 00) with a manifest from
 /// [`real_class_manifest`]; returns the summary line.
 pub fn generate_real(
