@@ -8,9 +8,27 @@ use crate::rings::{median, SensorEstimate};
 
 /// Range bins of the intensity response: upper edges, m.
 pub(super) const RESPONSE_RANGES_M: [f64; 4] = [10.0, 20.0, 35.0, f64::INFINITY];
-/// Expected-intensity bins: this many, between quantiles of the scan's expected values.
-const LEVELS: usize = 8;
-/// A bin's zero share is read from at least this many returns (else its range bin's).
+/// Expected-intensity bins lie between these quantiles of the scan's expected values: its
+/// octiles, the lowest split at 1/64, 1/32 and 1/16, where the zero share climbs fastest (on the
+/// real KITTI scan 00/000000 a return whose neighbours read 0.02-0.04 is 0 for 39 % of them,
+/// 0.08-0.10 for 25 %, 0.15-0.20 for 8 %, where the lowest octile, 0.02-0.20, pools 12.7 %): an
+/// object's dim points, at grazing incidence, read 0 as often as the scan's dimmest returns do.
+const LEVEL_QUANTILES: [f64; 10] = [
+    1.0 / 64.0,
+    1.0 / 32.0,
+    1.0 / 16.0,
+    0.125,
+    0.25,
+    0.375,
+    0.5,
+    0.625,
+    0.75,
+    0.875,
+];
+/// Expected-intensity bins.
+const LEVELS: usize = LEVEL_QUANTILES.len() + 1;
+/// A bin's zero share is read from at least this many returns (else its level's over all
+/// ranges, or its range bin's).
 const MIN_BIN_RETURNS: usize = 50;
 /// At most this many ratios are kept per range bin (evenly over the scan).
 const MAX_RATIOS: usize = 4096;
@@ -41,7 +59,7 @@ pub struct IntensityResponse {
     /// Per range bin (`RESPONSE_RANGES_M`), per level bin: the share of returns that read 0.
     pub zero_share: Vec<[f64; LEVELS]>,
     /// Per range bin, per level bin: the returns each share was read from (a bin of fewer than
-    /// `MIN_BIN_RETURNS` took its range bin's share, from the range bin's total).
+    /// `MIN_BIN_RETURNS` took its level's share over all ranges, or its range bin's).
     pub returns: Vec<[usize; LEVELS]>,
     /// Per range bin: sorted ratios of a non-zero return to its expected intensity.
     pub ratios: Vec<Vec<f64>>,
@@ -150,8 +168,8 @@ impl IntensityResponse {
         }
         let mut levels: Vec<f64> = seen.iter().map(|s| s.0).collect();
         levels.sort_by(f64::total_cmp);
-        let level_edges: Vec<f64> = (1..LEVELS)
-            .map(|q| levels[q * levels.len() / LEVELS])
+        let level_edges: Vec<f64> = (LEVEL_QUANTILES.iter())
+            .map(|q| levels[(q * levels.len() as f64) as usize])
             .collect();
         let bins = RESPONSE_RANGES_M.len();
         let (mut zeros, mut counts) = (vec![[0usize; LEVELS]; bins], vec![[0usize; LEVELS]; bins]);
@@ -179,15 +197,25 @@ impl IntensityResponse {
                 }
             })
             .collect();
+        // A (range, level) bin of too few returns takes its level's share over all ranges (the
+        // zero share follows the level far more than the range), else its range bin's.
+        let level_share = |l: usize| {
+            let (z, c): (usize, usize) = (0..bins)
+                .map(|b| (zeros[b][l], counts[b][l]))
+                .fold((0, 0), |(z, c), (dz, dc)| (z + dz, c + dc));
+            (c >= MIN_BIN_RETURNS).then(|| z as f64 / c as f64)
+        };
         let zero_share = (0..bins)
             .map(|b| {
                 let (z, c): (usize, usize) = (zeros[b].iter().sum(), counts[b].iter().sum());
                 let overall = if c > 0 { z as f64 / c as f64 } else { 0.0 };
                 let mut row = [overall; LEVELS];
-                for l in 0..LEVELS {
-                    if counts[b][l] >= MIN_BIN_RETURNS {
-                        row[l] = zeros[b][l] as f64 / counts[b][l] as f64;
-                    }
+                for (l, share) in row.iter_mut().enumerate() {
+                    *share = if counts[b][l] >= MIN_BIN_RETURNS {
+                        zeros[b][l] as f64 / counts[b][l] as f64
+                    } else {
+                        level_share(l).unwrap_or(overall)
+                    };
                 }
                 row
             })
@@ -414,11 +442,20 @@ mod tests {
         let sensor = crate::rings::estimate(&points).unwrap();
         let r = IntensityResponse::estimate(&points, &sensor).unwrap();
         // Each share within 4 binomial deviations of the truth for the returns it was read
-        // from (its own, or its range bin's when it had too few).
+        // from (its own; with too few, its level's over all ranges, else its range bin's).
+        let level: Vec<usize> = (0..LEVELS)
+            .map(|l| r.returns.iter().map(|n| n[l]).sum())
+            .collect();
         for (b, (row, n)) in r.zero_share.iter().zip(&r.returns).enumerate() {
             let total: usize = n.iter().sum();
             for (l, z) in row.iter().enumerate() {
-                let from = if n[l] >= MIN_BIN_RETURNS { n[l] } else { total };
+                let from = if n[l] >= MIN_BIN_RETURNS {
+                    n[l]
+                } else if level[l] >= MIN_BIN_RETURNS {
+                    level[l]
+                } else {
+                    total
+                };
                 let tolerance = 4.0 * (truth * (1.0 - truth) / from as f64).sqrt();
                 assert!(
                     (z - truth).abs() <= tolerance,
@@ -474,6 +511,54 @@ mod tests {
         // U(-a, a) has an interquartile range of a; the neighbours' mean strays a little too.
         assert!((0.5..0.9).contains(&dim), "dim {dim}");
         assert!((0.08..0.2).contains(&bright), "bright {bright}");
+    }
+
+    /// A synthetic scan with one dark surface, a 10° sector of it at a tenth of its intensity
+    /// (under 3 % of its returns), where 0.6 of the returns read 0 besides the sensor's tenth
+    /// everywhere: what is drawn for an expectation as dim as the sector's is 0 as often (the
+    /// octiles alone pool the sector with three times as many brighter returns: about 0.22).
+    #[test]
+    fn a_dim_expectation_reads_0_as_often_as_the_scans_dimmest_returns_do() {
+        use rand::{Rng, SeedableRng};
+        let profile = SensorProfile::builtin("semantickitti").unwrap();
+        let (mut points, _) = synthetic_scan(&profile, 0, 1).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut dark = Vec::new();
+        for p in &mut points {
+            let az = crate::math::atan2(p[1] as f64, p[0] as f64).to_degrees();
+            if (30.0..35.0).contains(&az) {
+                p[3] = ((p[3] * 10.0).round() / 100.0).max(0.01) * (p[3] > 0.0) as u8 as f32;
+                if rng.random::<f64>() < 0.6 {
+                    p[3] = 0.0;
+                }
+                dark.push(p[3] as f64);
+            }
+        }
+        assert!((dark.len() as f64) < 0.03 * points.len() as f64);
+        let mut lit: Vec<f64> = dark.into_iter().filter(|&v| v > 0.0).collect();
+        let level = median(&mut lit).unwrap();
+        let sensor = crate::rings::estimate(&points).unwrap();
+        let r = IntensityResponse::estimate(&points, &sensor).unwrap();
+        let zeros_at = |expected: f64, range: f64, rng: &mut rand_chacha::ChaCha8Rng| {
+            let n = (0..4000)
+                .filter(|_| r.draw(expected, range, rng) == 0.0)
+                .count();
+            n as f64 / 4000.0
+        };
+        // Near the car and beyond 20 m, where the sector's returns are; 10-20 m out, where it
+        // has two, the level's share over all ranges.
+        for range in [5.0, 25.0, 15.0] {
+            let (low, bright) = (
+                zeros_at(level, range, &mut rng),
+                zeros_at(10.0 * level, range, &mut rng),
+            );
+            eprintln!(
+                "zeros drawn {range} m out at {level}: {low:.3}, at ten times that: {bright:.3}"
+            );
+            let floor = if range == 15.0 { 0.25 } else { 0.45 };
+            assert!(low > floor, "{range} m: dark {low}");
+            assert!((0.05..0.16).contains(&bright), "{range} m: bright {bright}");
+        }
     }
 
     /// Each real object's own response is kept (its zero share, its ratios to its mean), and
