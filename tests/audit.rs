@@ -270,11 +270,7 @@ fn audit_base_compares_each_inserted_object_with_the_real_cars_of_its_base_scans
     let rules = &o["real_object_rules"];
     let mut positives = 0u64;
     for i in 0..12 {
-        let (p, l) = lidar_ood::io::read_labeled_scan(
-            &base.join(format!("sequences/00/velodyne/{i:06}.bin")),
-            &base.join(format!("sequences/00/labels/{i:06}.label")),
-        )
-        .unwrap();
+        let (p, l) = labelled_scan(&base, "00", &format!("{i:06}"));
         let n = (p.iter().zip(&l))
             .filter(|(q, l)| {
                 let r = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt();
@@ -350,4 +346,81 @@ fn audit_base_compares_each_inserted_object_with_the_real_cars_of_its_base_scans
     std::fs::remove_file(&label).unwrap();
     let err = run_err(&["audit", "--dataset", s(&out), "--base", s(&base)]);
     assert!(err.contains("000003.label"), "{err}");
+}
+
+/// Values per hundredth of a scan's nonzero intensities (KITTI's 0.01 grid).
+fn hundredths(values: impl Iterator<Item = f32>) -> Vec<f64> {
+    let mut n = vec![0.0; 101];
+    for v in values.filter(|&v| v > 0.0) {
+        n[((v as f64 * 100.0).round() as usize).min(100)] += 1.0;
+    }
+    n
+}
+
+/// Over the hundredths 10-60: the mean count on the steps the scan holds more of than its two
+/// neighbours' mean (its comb's high teeth) over the mean on the others.
+fn tooth_contrast(counts: &[f64], scan: &[f64]) -> f64 {
+    let high = |k: usize| 2.0 * scan[k] > scan[k - 1] + scan[k + 1];
+    let mean = |pick: bool| {
+        let v: Vec<f64> = (10..60)
+            .filter(|&k| high(k) == pick)
+            .map(|k| counts[k])
+            .collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    mean(true) / mean(false)
+}
+
+/// KITTI stores its 8-bit intensity codes as hundredths, two or three codes to a hundredth,
+/// and a real scan holds about 1.5x as many values on a hundredth of three as on its neighbours
+/// (a comb in its histogram). The generator reads that off every real KITTI scan here, and
+/// writes its objects' values through the codes: they fill the comb's teeth as the scan's own
+/// returns do, judged by the teeth of the base scan's own histogram (values rounded straight
+/// to hundredths fill high and low teeth alike, 0.97-1.03x).
+#[test]
+fn object_intensities_fill_the_teeth_of_kittis_codes_as_the_real_returns_do() {
+    let Some(real) = real_data() else { return };
+    for scan in [
+        "semantickitti/sequences/00/velodyne/000000.bin",
+        "semantickitti/sequences/00/velodyne/000003.bin",
+        "kitti_object/training/velodyne/004139.bin",
+    ] {
+        let points = lidar_ood::io::read_scan(&real.join(scan)).unwrap();
+        let g = lidar_ood::intensity::IntensityGrid::detect(points.iter().map(|p| p[3])).unwrap();
+        assert_eq!(g.resolution(), "1/100 of 1/256", "{scan}");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let inputs = real_kitti(&real, dir.path());
+    let out = dir.path().join("moving");
+    inputs.generate(&out, "raycast-moving", "none");
+    let meta: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("dataset.json")).unwrap()).unwrap();
+    assert_eq!(
+        meta["statistics"]["intensity_resolution"],
+        serde_json::json!({"1/100 of 1/256": 12})
+    );
+    let base =
+        lidar_ood::io::read_scan(&inputs.base.join("sequences/00/velodyne/000000.bin")).unwrap();
+    let scan = hundredths(base.iter().map(|p| p[3]));
+    let mut objects = vec![0.0; 101];
+    for line in lidar_ood::dataset::read_insertions(&out).unwrap() {
+        let (seq, id) = line.sequence_and_id();
+        let (points, labels) = labelled_scan(&out, seq, id);
+        let values = (points.iter().zip(&labels))
+            .filter(|(_, l)| l.semantic() == 2)
+            .map(|(p, _)| p[3]);
+        for (o, n) in objects.iter_mut().zip(hundredths(values)) {
+            *o += n;
+        }
+    }
+    let (real_teeth, object_teeth) = (
+        tooth_contrast(&scan, &scan),
+        tooth_contrast(&objects, &scan),
+    );
+    eprintln!("teeth: the scan's {real_teeth:.2}, the objects' {object_teeth:.2}");
+    assert!(real_teeth > 1.4, "{real_teeth}");
+    assert!(
+        object_teeth > 1.25,
+        "the objects' values fill the teeth {object_teeth:.2}x"
+    );
 }

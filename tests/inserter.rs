@@ -49,12 +49,7 @@ fn assert_equals_generate(ins: &Inserter, base: &Path, out: &Path) -> usize {
     let mut objects = 0;
     for line in read_insertions(out).unwrap() {
         let (seq, id) = line.sequence_and_id();
-        let b = base.join("sequences").join(seq);
-        let (points, labels) = read_labeled_scan(
-            &b.join(format!("velodyne/{id}.bin")),
-            &b.join(format!("labels/{id}.label")),
-        )
-        .unwrap();
+        let (points, labels) = labelled_scan(base, seq, id);
         let before = (points.clone(), labels.clone());
         let got = ins
             .insert(&points, &labels, DrawKey::Scan { sequence: seq, id }, None)

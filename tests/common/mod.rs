@@ -243,6 +243,17 @@ pub fn audit_json(dataset: &Path, extra: &[&str]) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap()
 }
 
+/// The points and labels of scan `id` of sequence `seq` in the SemanticKITTI-layout folder
+/// `root` (a base or an output).
+pub fn labelled_scan(root: &Path, seq: &str, id: &str) -> (Vec<lidar_ood::io::Point>, Vec<Label>) {
+    let d = root.join("sequences").join(seq);
+    read_labeled_scan(
+        &d.join(format!("velodyne/{id}.bin")),
+        &d.join(format!("labels/{id}.label")),
+    )
+    .unwrap()
+}
+
 pub fn read_f32x4(p: &Path) -> Vec<[f32; 4]> {
     lidar_ood::io::read_scan(p).unwrap()
 }
