@@ -182,10 +182,6 @@ fn npy_score_reader_survives_mutated_arrays() {
                 prop_assert!(v.iter().all(|x| x.is_finite()));
             }
             prop_assert!(names_file(r, &p));
-            prop_assert!(names_file(
-                lidar_ood::score::predictions::check_score_count(&p, 3000),
-                &p
-            ));
             Ok(())
         })
         .unwrap();

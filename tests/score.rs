@@ -312,3 +312,76 @@ fn a_generated_dataset_scores_with_its_own_anomaly_label() {
         auroc(rand)
     );
 }
+
+/// A scan the STU protocol skips (fewer than 5 anomaly points) still has its score file read
+/// and checked: a NaN, an infinity or a line that is no number there is an error naming the
+/// file, in every score format, as it is in a scored scan's.
+#[test]
+fn a_skipped_scans_score_file_is_checked_as_a_scored_ones() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = dir.path().join("dataset");
+    let points: Vec<[f32; 4]> = (0..100)
+        .map(|i| [5.0 + 0.1 * i as f32, 1.0, 0.0, 0.0])
+        .collect();
+    // 000000 holds 10 anomaly points in range (scored), 000001 none (skipped).
+    for (id, anomalies) in [("000000", 10), ("000001", 0)] {
+        let labels: Vec<Label> = (0..100)
+            .map(|i| Label(if i < anomalies { 2 } else { 40 }))
+            .collect();
+        write_scan(&ds.join(format!("sequences/08/velodyne/{id}.bin")), &points).unwrap();
+        write_labels(&ds.join(format!("sequences/08/labels/{id}.label")), &labels).unwrap();
+    }
+    let scores: Vec<f32> = (0..100).map(|i| i as f32 / 100.0).collect();
+    for ext in ["bin", "txt", "npy"] {
+        let pred = dir.path().join(ext);
+        let file = |id: &str| pred.join(format!("sequences/08/scores/{id}.{ext}"));
+        let write = |id: &str, v: &[f32]| {
+            let f = file(id);
+            std::fs::create_dir_all(f.parent().unwrap()).unwrap();
+            match ext {
+                "bin" => std::fs::write(&f, bytemuck::cast_slice(v)).unwrap(),
+                "txt" => {
+                    let t: String = v.iter().map(|x| format!("{x}\n")).collect();
+                    std::fs::write(&f, t).unwrap()
+                }
+                _ => npyz::to_file_1d(&f, v.iter().copied()).unwrap(),
+            }
+        };
+        write("000000", &scores);
+        write("000001", &scores);
+        let json = dir.path().join(format!("{ext}.json"));
+        let mut args = score_args(&ds, &pred);
+        args.extend(["--json", s(&json)]);
+        run_ok(&args);
+        let report: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        assert_eq!(report["methods"][0]["scans_scored"], 1, "{ext}");
+        for bad in [f32::NAN, f32::INFINITY] {
+            let mut v = scores.clone();
+            v[40] = bad;
+            write("000001", &v);
+            let e = run_err(&score_args(&ds, &pred));
+            assert!(
+                e.contains(&format!("000001.{ext}")) && e.contains("finite"),
+                "{ext} {bad}: {e}"
+            );
+        }
+        if ext == "txt" {
+            let t: String = (0..100)
+                .map(|i| {
+                    if i == 40 {
+                        "4O\n".to_string()
+                    } else {
+                        format!("{}\n", scores[i])
+                    }
+                })
+                .collect();
+            std::fs::write(file("000001"), t).unwrap();
+            let e = run_err(&score_args(&ds, &pred));
+            assert!(
+                e.contains("000001.txt") && e.contains("line 41") && e.contains("not a number"),
+                "{e}"
+            );
+        }
+        write("000001", &scores);
+    }
+}

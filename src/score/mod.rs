@@ -22,7 +22,7 @@ use cluster::{cluster, Clustering, ThresholdRule};
 use curve::{key, point_metrics_by_run, PointMetrics, Pool};
 use miou::{Confusion, SemanticMetrics};
 use object::{match_scan, object_metrics, ObjectCounts, ObjectMetrics};
-use predictions::{check_score_count, read_scores, scan_scores, Method};
+use predictions::{read_scores, scan_scores, Method};
 
 pub const MIN_RANGE_M: f32 = 2.5;
 pub const MAX_RANGE_M: f32 = 50.0;
@@ -576,11 +576,11 @@ fn score_scan(
     let mut out = Vec::with_capacity(methods.len());
     for (m, pools) in methods.iter().zip(pools.iter_mut()) {
         let path = m.score_path(s)?;
+        // A skipped scan's scores are read and checked too (count, parse, finiteness): a bad
+        // file is an error whichever scan it belongs to.
+        let scores = scan_scores(&path, points.len(), &mut buf.scores)?;
         if scored {
-            let scores = scan_scores(&path, points.len(), &mut buf.scores)?;
             pools.add_scan(points, labels, ds.anomaly_label, &scores);
-        } else {
-            check_score_count(&path, points.len())?;
         }
         let mut objects = None;
         if let Some(p) = m.instance_path(s) {

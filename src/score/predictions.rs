@@ -157,35 +157,6 @@ impl Method {
     }
 }
 
-/// Check that a score file of a scan that is not scored (the STU 5-point rule) holds one score
-/// per point, without parsing it: raw files by size, text files by counting lines. Anything
-/// unusual (blank lines, a count off) falls back to the full parse, which names the fault.
-pub fn check_score_count(path: &Path, points: usize) -> Result<()> {
-    let looks_right = if path.extension().and_then(|e| e.to_str()) == Some("bin") {
-        let size = std::fs::metadata(path)
-            .map_err(|e| Error::io(path, e))?
-            .len() as usize;
-        size == 4 * points
-    } else if path.extension().and_then(|e| e.to_str()) == Some("npy") {
-        with_file(
-            path,
-            |bytes| Ok(NpyScores::open(path, bytes)?.len == points),
-        )?
-    } else {
-        with_file(path, |bytes| {
-            let newlines = memchr::memchr_iter(b'\n', bytes).count();
-            let lines = newlines + (bytes.last().is_some_and(|&b| b != b'\n')) as usize;
-            let blank =
-                bytes.first() == Some(&b'\n') || memchr::memmem::find(bytes, b"\n\n").is_some();
-            Ok(lines == points && !blank)
-        })?
-    };
-    if looks_right {
-        return Ok(());
-    }
-    read_scores(path, points).map(|_| ())
-}
-
 /// `f` of a file's bytes, read in place.
 fn with_file<T>(path: &Path, f: impl FnOnce(&[u8]) -> Result<T>) -> Result<T> {
     let bytes = Mapped::<u8>::open(path)?.unwrap_or_else(|_| unreachable!("every size is bytes"));
@@ -344,7 +315,6 @@ fn check_count(path: &Path, scores: usize, points: usize) -> Result<()> {
 /// array, checked from its header before any data is read.
 struct NpyScores<'a> {
     file: npyz::NpyFile<&'a [u8]>,
-    len: usize,
     width: u64,
 }
 
@@ -389,11 +359,7 @@ impl<'a> NpyScores<'a> {
                 data.len()
             )));
         }
-        Ok(NpyScores {
-            file,
-            len: len as usize,
-            width,
-        })
+        Ok(NpyScores { file, width })
     }
 
     /// The scores as float32 (float64 rounded once, as `.astype(np.float32)`), all finite.
