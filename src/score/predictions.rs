@@ -203,7 +203,7 @@ pub fn scan_scores<'a>(
                 format!("size {size} bytes is not a multiple of 4 (float32 scores)"),
             )
         })?;
-        if let Some(i) = scores.iter().position(|s| !s.is_finite()) {
+        if let Some(i) = crate::io::first_non_finite::<1>(bytemuck::cast_slice(&scores)) {
             return Err(Error::invalid(
                 path,
                 format!("score {i} is {} (scores must be finite)", scores[i]),
@@ -382,7 +382,7 @@ impl<'a> NpyScores<'a> {
                 .map(|x| x as f32)
                 .collect(),
         };
-        if let Some(i) = v.iter().position(|s| !s.is_finite()) {
+        if let Some(i) = crate::io::first_non_finite::<1>(bytemuck::cast_slice(&v)) {
             return Err(Error::invalid(
                 path,
                 format!("score {i} is {} (scores must be finite)", v[i]),
