@@ -366,21 +366,27 @@ fn a_skipped_scans_score_file_is_checked_as_a_scored_ones() {
             );
         }
         if ext == "txt" {
-            let t: String = (0..100)
-                .map(|i| {
-                    if i == 40 {
-                        "4O\n".to_string()
-                    } else {
-                        format!("{}\n", scores[i])
-                    }
-                })
-                .collect();
-            std::fs::write(file("000001"), t).unwrap();
-            let e = run_err(&score_args(&ds, &pred));
-            assert!(
-                e.contains("000001.txt") && e.contains("line 41") && e.contains("not a number"),
-                "{e}"
-            );
+            // A line that is no number, and one finite in float64 but not in float32 (the
+            // scores are read as float32, as .bin ones are), in the skipped scan and the scored.
+            for (line, why) in [("4O", "not a number"), ("1e39", "not finite as float32")] {
+                for id in ["000001", "000000"] {
+                    let t: String = (0..100)
+                        .map(|i| match i {
+                            40 => format!("{line}\n"),
+                            _ => format!("{}\n", scores[i]),
+                        })
+                        .collect();
+                    std::fs::write(file(id), t).unwrap();
+                    let e = run_err(&score_args(&ds, &pred));
+                    assert!(
+                        e.contains(&format!("{id}.txt"))
+                            && e.contains("line 41")
+                            && e.contains(why),
+                        "{e}"
+                    );
+                    write(id, &scores);
+                }
+            }
         }
         write("000001", &scores);
     }

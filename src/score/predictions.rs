@@ -230,7 +230,8 @@ fn parse_scores(path: &Path, points: usize, out: &mut Vec<f32>, bytes: &[u8]) ->
 }
 
 /// One score a line (blank lines skipped, ASCII whitespace around a value ignored), each parsed
-/// as float64 and rounded once to float32, as `np.loadtxt(...).astype(np.float32)` reads them.
+/// as float64 and rounded once to float32, as `np.loadtxt(...).astype(np.float32)` reads them;
+/// a value finite in float64 but not in float32 (1e39) is refused as a non-finite .bin one is.
 /// Each value is parsed where it lies and its line's end found after it, so the bytes are read
 /// once; a line that does not hold one finite number is read again on its own, for the error.
 fn parse_text_scores(path: &Path, bytes: &[u8], out: &mut Vec<f32>) -> Result<()> {
@@ -253,7 +254,8 @@ fn parse_text_scores(path: &Path, bytes: &[u8], out: &mut Vec<f32>) -> Result<()
                     .iter()
                     .position(|&b| !blank(b))
                     .unwrap_or(rest.len() - j);
-                (x.is_finite() && rest.get(end).is_none_or(|&b| b == b'\n')).then_some((x, end))
+                ((x as f32).is_finite() && rest.get(end).is_none_or(|&b| b == b'\n'))
+                    .then_some((x, end))
             });
         let (x, end) = match value {
             Some(v) => v,
@@ -296,6 +298,13 @@ fn score_of_line(path: &Path, no: usize, t: &[u8]) -> Result<f64> {
         return Err(Error::invalid(
             path,
             format!("line {no}: score {:?} is not finite", shown()),
+        ));
+    }
+    // Read as float32, as the .bin and .npy scores are (and the STU script casts them).
+    if !(x as f32).is_finite() {
+        return Err(Error::invalid(
+            path,
+            format!("line {no}: score {:?} is not finite as float32", shown()),
         ));
     }
     Ok(x)
