@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use crate::error::{Error, Result};
+use crate::intensity::IntensityGrid;
 use crate::io::{read_labels, read_labels_for, read_nuscenes_sweep, read_scan, Label, Point};
 use crate::layout;
 use crate::manifest::LabelTable;
@@ -28,6 +29,9 @@ pub struct ScanSummary {
     pub z_m: [f64; 2],
     pub elevation_deg: [f64; 2],
     pub intensity: [f64; 2],
+    /// The grid the scan writes intensities on, as `generate` writes an object's at
+    /// (`1/100 of 1/256`: hundredths rounding 8-bit codes; `1`; `1/255`; `continuous`).
+    pub intensity_resolution: String,
     /// Azimuth jumps above 180° in file order: about the ring count for raw Velodyne order.
     pub azimuth_wraps: usize,
     /// Distinct ring ids (nuScenes sweeps only).
@@ -248,6 +252,9 @@ fn summarize_points(path: &Path, pts: &[Point]) -> ScanSummary {
         z_m: z,
         elevation_deg: elev,
         intensity: inten,
+        intensity_resolution: IntensityGrid::resolution_of(
+            IntensityGrid::detect(pts.iter().map(|p| p[3])).as_ref(),
+        ),
         azimuth_wraps: wraps,
         rings: None,
         sensor: None,
@@ -324,8 +331,8 @@ impl fmt::Display for Summary {
                 )?;
                 writeln!(
                     f,
-                    "intensity   {:.3} .. {:.3}",
-                    s.intensity[0], s.intensity[1]
+                    "intensity   {:.3} .. {:.3}, on {} (objects are written so)",
+                    s.intensity[0], s.intensity[1], s.intensity_resolution
                 )?;
                 writeln!(f, "az. wraps   {}", s.azimuth_wraps)?;
                 if let Some(r) = s.rings {

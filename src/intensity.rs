@@ -123,6 +123,11 @@ impl IntensityGrid {
         }
     }
 
+    /// [`IntensityGrid::resolution`] of a scan's grid, `continuous` without one.
+    pub fn resolution_of(grid: Option<&IntensityGrid>) -> String {
+        grid.map_or_else(|| "continuous".into(), IntensityGrid::resolution)
+    }
+
     /// The value the sensor writes for an intensity `v`, within the scan's own steps, as the
     /// scan stores it (a step the scan does not hold: the float32 nearest k / per_unit): the
     /// nearest step, or with codes the step of the nearest code.

@@ -427,6 +427,11 @@ fn inspect_prints_scan_mesh_and_dataset_summaries() {
     assert_eq!(ds["sequences"][0]["missing_labels"], 1);
     let nus: serde_json::Value = serde_json::from_str(&run_ok(&["inspect", "--json", s(&real.join("nuscenes/samples/LIDAR_TOP/n015-2018-07-24-11-22-45+0800__LIDAR_TOP__1532402927647951.pcd.bin"))])).unwrap();
     assert_eq!(nus["rings"], 32);
+    // The intensity grid objects are written on: KITTI's hundredths of its 8-bit codes,
+    // nuScenes' whole numbers.
+    assert!(out.contains("on 1/100 of 1/256"), "{out}");
+    assert_eq!(json["intensity_resolution"], "1/100 of 1/256");
+    assert_eq!(nus["intensity_resolution"], "1");
     // The sensor as the raycast mode sees it: KITTI's 64 turns, nuScenes's 32 firing slots.
     assert_eq!(json["sensor"]["rings"], 64);
     assert_eq!(json["sensor"]["source"], "point-order");

@@ -18,9 +18,7 @@ pub struct ScanIntensity {
 impl ScanIntensity {
     /// The grid's step as a dataset records it, `continuous` without one.
     pub fn resolution(&self) -> String {
-        self.grid
-            .as_ref()
-            .map_or_else(|| "continuous".into(), IntensityGrid::resolution)
+        IntensityGrid::resolution_of(self.grid.as_ref())
     }
 }
 
