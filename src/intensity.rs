@@ -181,12 +181,14 @@ fn comb_codes(per_unit: u32, first: i64, counts: &[usize]) -> Option<u32> {
             if c.iter().any(|&n| n < MIN_TOOTH_VALUES) || h.contains(&0) {
                 continue;
             }
-            let second = |x: &dyn Fn(usize) -> f64| x(0) - 2.0 * x(1) + x(2);
-            let ln_step = |i: usize| (c[i] as f64).ln();
-            let ln_code = |i: usize| (c[i] as f64 / h[i] as f64).ln();
+            // Squared second difference of the log counts, each divided by `per`.
+            let rough = |per: [f64; 3]| {
+                let ln = |i: usize| (c[i] as f64 / per[i]).ln();
+                (ln(0) - 2.0 * ln(1) + ln(2)).powi(2)
+            };
             teeth += 1;
-            per_step += second(&ln_step).powi(2);
-            per_code += second(&ln_code).powi(2);
+            per_step += rough([1.0; 3]);
+            per_code += rough([h[0] as f64, h[1] as f64, h[2] as f64]);
         }
         let ratio = per_code / per_step;
         if teeth >= MIN_TEETH

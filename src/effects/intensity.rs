@@ -200,9 +200,8 @@ impl IntensityResponse {
         // A (range, level) bin of too few returns takes its level's share over all ranges (the
         // zero share follows the level far more than the range), else its range bin's.
         let level_share = |l: usize| {
-            let (z, c): (usize, usize) = (0..bins)
-                .map(|b| (zeros[b][l], counts[b][l]))
-                .fold((0, 0), |(z, c), (dz, dc)| (z + dz, c + dc));
+            let z: usize = zeros.iter().map(|row| row[l]).sum();
+            let c: usize = counts.iter().map(|row| row[l]).sum();
             (c >= MIN_BIN_RETURNS).then(|| z as f64 / c as f64)
         };
         let zero_share = (0..bins)
