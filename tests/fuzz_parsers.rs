@@ -253,7 +253,8 @@ fn scan_label_and_score_readers_survive_mutated_real_files() {
 
 /// Text scores read line by line with the standard library's parser, as the format promises:
 /// blank lines skipped, ASCII whitespace around a value ignored, each value parsed as float64
-/// and rounded once to float32; the first line that holds no finite number is the error.
+/// and rounded once to float32; the first line that holds no number finite as float32 is the
+/// error.
 fn scores_line_by_line(text: &[u8]) -> Result<Vec<f32>, usize> {
     let mut v = Vec::new();
     for (no, line) in text.split(|&b| b == b'\n').enumerate() {
@@ -264,7 +265,8 @@ fn scores_line_by_line(text: &[u8]) -> Result<Vec<f32>, usize> {
         let x: f64 = std::str::from_utf8(t)
             .ok()
             .and_then(|s| s.parse().ok())
-            .filter(|x: &f64| x.is_finite())
+            // Finite as the float32 it is read as (1e39 is not).
+            .filter(|x: &f64| (*x as f32).is_finite())
             .ok_or(no + 1)?;
         v.push(x as f32);
     }
