@@ -7,6 +7,7 @@ pub mod miou;
 pub mod object;
 pub mod predictions;
 pub mod table;
+mod text_scores;
 
 use std::path::{Path, PathBuf};
 

@@ -223,91 +223,10 @@ fn parse_scores(path: &Path, points: usize, out: &mut Vec<f32>, bytes: &[u8]) ->
         let mut v = std::mem::take(out);
         v.clear();
         v.reserve(points);
-        parse_text_scores(path, bytes, &mut v)?;
+        super::text_scores::parse(path, bytes, &mut v)?;
         v
     };
     check_count(path, out.len(), points)
-}
-
-/// One score a line (blank lines skipped, ASCII whitespace around a value ignored), each parsed
-/// as float64 and rounded once to float32, as `np.loadtxt(...).astype(np.float32)` reads them;
-/// a value finite in float64 but not in float32 (1e39) is refused as a non-finite .bin one is.
-/// Each value is parsed where it lies and its line's end found after it, so the bytes are read
-/// once; a line that does not hold one finite number is read again on its own, for the error.
-fn parse_text_scores(path: &Path, bytes: &[u8], out: &mut Vec<f32>) -> Result<()> {
-    let blank = |b: u8| b != b'\n' && b.is_ascii_whitespace();
-    let mut rest = bytes;
-    for no in 1.. {
-        let i = rest.iter().position(|&b| !blank(b)).unwrap_or(rest.len());
-        let Some(&first) = rest.get(i) else {
-            return Ok(());
-        };
-        if first == b'\n' {
-            rest = &rest[i + 1..];
-            continue;
-        }
-        let value = lexical_core::parse_partial::<f64>(&rest[i..])
-            .ok()
-            .and_then(|(x, n)| {
-                let j = i + n;
-                let end = j + rest[j..]
-                    .iter()
-                    .position(|&b| !blank(b))
-                    .unwrap_or(rest.len() - j);
-                ((x as f32).is_finite() && rest.get(end).is_none_or(|&b| b == b'\n'))
-                    .then_some((x, end))
-            });
-        let (x, end) = match value {
-            Some(v) => v,
-            None => {
-                let end = memchr::memchr(b'\n', rest).unwrap_or(rest.len());
-                (score_of_line(path, no, rest[..end].trim_ascii())?, end)
-            }
-        };
-        out.push(x as f32);
-        if end >= rest.len() {
-            return Ok(());
-        }
-        rest = &rest[end + 1..];
-    }
-    Ok(())
-}
-
-/// The score on line `no` (its text trimmed), or why it is none.
-fn score_of_line(path: &Path, no: usize, t: &[u8]) -> Result<f64> {
-    let shown = || String::from_utf8_lossy(t).into_owned();
-    let x: f64 = match lexical_core::parse(t) {
-        Ok(x) => x,
-        Err(_) => {
-            let lower = shown().to_ascii_lowercase();
-            let special = ["nan", "inf", "infinity"]
-                .iter()
-                .any(|s| lower.trim_start_matches(['+', '-']) == *s);
-            let why = if special {
-                "is not finite"
-            } else {
-                "is not a number"
-            };
-            return Err(Error::invalid(
-                path,
-                format!("line {no}: score {:?} {why}", shown()),
-            ));
-        }
-    };
-    if !x.is_finite() {
-        return Err(Error::invalid(
-            path,
-            format!("line {no}: score {:?} is not finite", shown()),
-        ));
-    }
-    // Read as float32, as the .bin and .npy scores are (and the STU script casts them).
-    if !(x as f32).is_finite() {
-        return Err(Error::invalid(
-            path,
-            format!("line {no}: score {:?} is not finite as float32", shown()),
-        ));
-    }
-    Ok(x)
 }
 
 fn check_count(path: &Path, scores: usize, points: usize) -> Result<()> {
