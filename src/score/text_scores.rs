@@ -171,8 +171,12 @@ mod plain {
                 & in_line;
             let point = is(b'.') & in_line;
             let sign = is(b'-') & 1;
-            let n = digits.count_ones();
-            if (digits | point | sign) != in_line || point & point.wrapping_sub(1) != 0 || n == 0 {
+            if (digits | point | sign) != in_line || point & point.wrapping_sub(1) != 0 {
+                break;
+            }
+            // Every other byte of the line is a digit.
+            let n = len - sign - u32::from(point != 0);
+            if n == 0 {
                 break;
             }
             let whole = if point == 0 {
@@ -268,6 +272,22 @@ mod tests {
             .map(String::from),
         );
         lines.extend(["-0", "0.000000000000001", "123456789012.345"].map(String::from));
+        // Float32 halfway points, where a quotient a float64 ulp off rounds the other way:
+        // 2^24 + 1 and 2^25 + 2, integers and halves between 2^23 and 2^24 (float32's step
+        // there is 1), quarters between 2^22 and 2^23 (its step 1/2).
+        lines.extend(["16777217", "16777217.0", "-16777217.00", "33554434.000"].map(String::from));
+        for _ in 0..20_000 {
+            let zeros = "0".repeat(rng.random_range(0..6));
+            lines.push(format!(
+                "{}.5{zeros}",
+                rng.random_range((1 << 23)..(1 << 24))
+            ));
+            let quarter = [25, 75][rng.random_range(0..2)];
+            lines.push(format!(
+                "{}.{quarter}{zeros}",
+                rng.random_range((1 << 22)..(1 << 23))
+            ));
+        }
         lines.retain(|l| l.bytes().any(|b| b.is_ascii_digit()));
         let text = lines.join("\n");
         let got = read_both(text.as_bytes()).unwrap();
