@@ -3,7 +3,7 @@
 //! of `../shared/data/real` cycled, each copy its own draws) and on the benchmark's synthetic
 //! ones, single and multi split, `.bin`, `.txt` and `.npy` scores. Random float32 scores, so
 //! every score is a threshold (the text files print each value to the digits that give it
-//! back). The two commands run in turn, each as a whole process, warm page cache; min, median
+//! back, and again as `np.savetxt` writes it by default, `%.18e`). The two commands run in turn, each as a whole process, warm page cache; min, median
 //! and max of each and of the pairwise ratio.
 //!
 //!     cargo run --release --example score_floor -- [--scans 100] [--runs 7]
@@ -71,6 +71,11 @@ fn write_scores(dataset: &Path, preds: &Path) -> Result<()> {
         write_atomic_bytes(&file("bin"), bytemuck::cast_slice(&scores))?;
         let text: String = scores.iter().map(|v| format!("{v}\n")).collect();
         write_atomic_bytes(&file("txt"), text.as_bytes())?;
+        let savetxt: String = scores.iter().map(|&v| savetxt_line(v)).collect();
+        let e18 = preds
+            .join("e18")
+            .join(file("txt").strip_prefix(preds.join("txt")).unwrap());
+        write_atomic_bytes(&e18, savetxt.as_bytes())?;
         let npy = file("npy");
         std::fs::create_dir_all(npy.parent().unwrap()).map_err(|e| Error::io(&npy, e))?;
         npyz::to_file_1d(&npy, scores.iter().copied()).map_err(|e| Error::io(&npy, e))?;
@@ -79,7 +84,7 @@ fn write_scores(dataset: &Path, preds: &Path) -> Result<()> {
 }
 
 fn make_inputs(args: &Args) -> Result<()> {
-    let done = args.out.join("inputs-ready");
+    let done = args.out.join("inputs-ready-2");
     if done.exists() {
         return Ok(());
     }
@@ -108,6 +113,15 @@ fn make_inputs(args: &Args) -> Result<()> {
         }
     }
     write_atomic_bytes(&done, b"")
+}
+
+/// `v` as `np.savetxt` writes it by default (`%.18e`: `4.427855014801025391e-01`).
+fn savetxt_line(v: f32) -> String {
+    let rust = format!("{:.18e}", f64::from(v));
+    let (mantissa, exponent) = rust.split_once('e').unwrap();
+    let exponent: i32 = exponent.parse().unwrap();
+    let sign = if exponent < 0 { '-' } else { '+' };
+    format!("{mantissa}e{sign}{:02}\n", exponent.abs())
 }
 
 /// Wall seconds of one run of `cmd` (its output discarded); an error if it fails.
@@ -144,8 +158,13 @@ fn run(args: &Args) -> Result<()> {
             let root = args.out.join(kind);
             let ds = root.join(split);
             let scans = list_scans(&ds, BaseLayout::Semantickitti, None)?;
-            for ext in ["bin", "txt", "npy"] {
-                let pred = root.join(format!("pred-{split}")).join(ext);
+            for (folder, ext, shown) in [
+                ("bin", "bin", ".bin"),
+                ("txt", "txt", ".txt"),
+                ("e18", "txt", ".txt (`%.18e`)"),
+                ("npy", "npy", ".npy"),
+            ] {
+                let pred = root.join(format!("pred-{split}")).join(folder);
                 let mut files: Vec<PathBuf> = Vec::new();
                 for s in &scans {
                     files.push(s.scan.clone());
@@ -190,7 +209,7 @@ fn run(args: &Args) -> Result<()> {
                 let f =
                     |v: [f64; 3], d: usize| format!("{:.d$} / {:.d$} / {:.d$}", v[0], v[1], v[2]);
                 println!(
-                    "| {kind} | {split} | .{ext} | {scored} | {} | {} | {}x |",
+                    "| {kind} | {split} | {shown} | {scored} | {} | {} | {}x |",
                     f(min_med_max(tc), 3),
                     f(min_med_max(ts), 3),
                     f(min_med_max(ratio), 1)
