@@ -132,8 +132,8 @@ fn score_of_line(path: &Path, no: usize, t: &[u8]) -> Result<f64> {
 /// the general parser returns, to the bit.
 ///
 /// Scientific and long lines (`np.savetxt`'s `%.18e`: `-4.427855014801025391e-01`): a
-/// mantissa `-?[0-9]*\.?[0-9]*` of 1 to 19 digits, optionally `e` or `E`, a sign and 1 to 3
-/// digits, at most 31 bytes before the newline, with the value between 10^-37 and 10^38 (well
+/// mantissa `-?[0-9]*\.?[0-9]*` of 1 to 19 digits, optionally an exponent (`e` or `E`, an
+/// optional sign, 1 to 3 digits), at most 31 bytes before the newline, with the value between 10^-37 and 10^38 (well
 /// inside float32's normal range) or 0. Only the float32 of the correctly rounded float64 is
 /// kept, and [`scientific_f32`] finds it without the float64 itself.
 mod plain {
