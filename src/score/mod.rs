@@ -470,8 +470,13 @@ impl PointPools {
         anomaly_label: u16,
         scores: &[f32],
     ) {
+        let edges = squared_edges();
         for ((p, l), &score) in points.iter().zip(labels).zip(scores) {
-            let b = evaluated_bin(stu_range(p), l.semantic());
+            let b = if l.semantic() == 0 {
+                NOT_EVALUATED
+            } else {
+                edges.bin(stu_range_squared(p))
+            };
             if b != NOT_EVALUATED {
                 self.push(b, l.semantic() == anomaly_label, score);
             }
@@ -525,12 +530,15 @@ impl PointPools {
 
 const NOT_EVALUATED: u8 = u8::MAX;
 
+/// Where the range bins after the first start.
+const BIN_STARTS_M: [f32; 4] = [10.0, 20.0, 30.0, 40.0];
+
 /// The `RANGE_BINS` index of a range, or `NOT_EVALUATED` outside [2.5, 50] m (and for NaN).
 /// Counted rather than branched: neighbouring points of a scan fall in different bins.
 #[inline]
 fn range_bin(r: f32) -> u8 {
     let inside = (MIN_RANGE_M..=MAX_RANGE_M).contains(&r);
-    let bin = u8::from(r >= 10.0) + u8::from(r >= 20.0) + u8::from(r >= 30.0) + u8::from(r >= 40.0);
+    let bin = BIN_STARTS_M.iter().map(|&e| u8::from(r >= e)).sum::<u8>();
     if inside {
         bin
     } else {
@@ -541,7 +549,64 @@ fn range_bin(r: f32) -> u8 {
 /// ‖xyz‖ in float32 as numpy computes it for the STU script.
 #[inline]
 pub fn stu_range(p: &Point) -> f32 {
-    (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt()
+    stu_range_squared(p).sqrt()
+}
+
+/// ‖xyz‖², the float32 whose square root is [`stu_range`].
+#[inline]
+fn stu_range_squared(p: &Point) -> f32 {
+    p[0] * p[0] + p[1] * p[1] + p[2] * p[2]
+}
+
+/// [`range_bin`]'s edges as squared ranges: `bin(x)` is `range_bin(x.sqrt())` for every
+/// float32 x, without the square root (the pooling loop's slowest step). Float32's square root
+/// is correctly rounded, so it never decreases as x grows, and "its root is at least r" holds
+/// from one float32 on: the edge, found by bisection on the bits with the same square root.
+struct SquaredEdges {
+    /// The least x whose root is at least 2.5 m.
+    min: f32,
+    /// The least x whose root is above 50 m.
+    beyond_max: f32,
+    /// The least x whose root is at least 10, 20, 30 and 40 m.
+    bins: [f32; 4],
+}
+
+impl SquaredEdges {
+    #[inline]
+    fn bin(&self, x: f32) -> u8 {
+        let bin = self.bins.iter().map(|&e| u8::from(x >= e)).sum::<u8>();
+        // NaN is neither: not evaluated, as range_bin has it.
+        if x >= self.min && x < self.beyond_max {
+            bin
+        } else {
+            NOT_EVALUATED
+        }
+    }
+}
+
+fn squared_edges() -> &'static SquaredEdges {
+    static EDGES: std::sync::OnceLock<SquaredEdges> = std::sync::OnceLock::new();
+    EDGES.get_or_init(|| {
+        // The least non-negative float32 x for which `holds(x.sqrt())`, a property that
+        // once true stays true as x grows.
+        let least = |holds: &dyn Fn(f32) -> bool| {
+            let (mut lo, mut hi) = (0u32, f32::INFINITY.to_bits());
+            while lo < hi {
+                let mid = lo + (hi - lo) / 2;
+                if holds(f32::from_bits(mid).sqrt()) {
+                    hi = mid;
+                } else {
+                    lo = mid + 1;
+                }
+            }
+            f32::from_bits(lo)
+        };
+        SquaredEdges {
+            min: least(&|r| r >= MIN_RANGE_M),
+            beyond_max: least(&|r| r > MAX_RANGE_M),
+            bins: BIN_STARTS_M.map(|e| least(&|r| r >= e)),
+        }
+    })
 }
 
 /// A worker's buffer for parsed scores, reused from scan to scan: no allocation, zeroing or
@@ -645,5 +710,42 @@ mod tests {
         for r in rs {
             assert_eq!(range_bin(r), by_table(r), "range {r}");
         }
+    }
+
+    #[test]
+    fn a_squared_range_falls_in_the_bin_of_its_root() {
+        let edges = squared_edges();
+        let mut xs = vec![
+            0.0,
+            -0.0,
+            f32::NAN,
+            f32::INFINITY,
+            f32::MAX,
+            f32::MIN_POSITIVE,
+        ];
+        // Every float32 within 100,000 steps of each edge's square, where a root rounds onto
+        // or off the edge.
+        for r in [MIN_RANGE_M, MAX_RANGE_M].iter().chain(&BIN_STARTS_M) {
+            let bits = (r * r).to_bits();
+            xs.extend((bits - 100_000..bits + 100_000).map(f32::from_bits));
+        }
+        // And squared ranges from 0 to 60 m, at random.
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        xs.extend((0..1_000_000).map(|_| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 40) as f32 / (1u64 << 24) as f32 * 3600.0
+        }));
+        for x in xs {
+            assert_eq!(
+                edges.bin(x),
+                range_bin(x.sqrt()),
+                "x {x}, root {}",
+                x.sqrt()
+            );
+        }
+        // The edges are not the plain squares: some float32 below 10² has a root of 10.
+        assert!(edges.bins[0] < 100.0, "{}", edges.bins[0]);
     }
 }
