@@ -152,12 +152,7 @@ mod plain {
         (0, 0)
     }
 
-    /// 10^f for the digits after the point.
-    const POW10: [f64; 16] = [
-        1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
-    ];
-
-    /// 10^k, k = -37 ..= 37, each the float64 nearest it.
+    /// 10^k, k = -37 ..= 37, each the float64 nearest it (10^0 ..= 10^22 exactly).
     const POW10_NEAREST: [f64; 75] = [
         1e-37, 1e-36, 1e-35, 1e-34, 1e-33, 1e-32, 1e-31, 1e-30, 1e-29, 1e-28, 1e-27, 1e-26, 1e-25,
         1e-24, 1e-23, 1e-22, 1e-21, 1e-20, 1e-19, 1e-18, 1e-17, 1e-16, 1e-15, 1e-14, 1e-13, 1e-12,
@@ -304,7 +299,7 @@ mod plain {
         let from = _mm_or_si128(from, _mm_cmpgt_epi8(_mm_setzero_si128(), j));
         let digit_values = _mm_sub_epi8(v, _mm_set1_epi8(b'0' as i8));
         let m = number(_mm_shuffle_epi8(digit_values, from));
-        let x = m as f64 / POW10[(n - whole) as usize];
+        let x = m as f64 / POW10_NEAREST[37 + (n - whole) as usize];
         Some(((if sign == 1 { -x } else { x }) as f32, len))
     }
 
