@@ -1,16 +1,9 @@
 //! Point-level metrics exactly as scikit-learn computes them (`roc_curve` with its default
 //! `drop_intermediate=True`, `auc`, `average_precision_score`), on float32 scores as the STU
-//! script casts them. Positives and negatives are kept apart, so a point costs 4 bytes; the
-//! sort packs each key's low half with its side and range bin into another 4 bytes.
+//! script casts them. A point costs its 4-byte key and, when pooled with others, a 1-byte tag
+//! (its side and range bin); the sort packs each key's low half with its tag into 4 bytes.
 
 use serde::Serialize;
-
-/// Scores of anomaly (positive) and inlier (negative) points, as [`key`]s.
-#[derive(Debug, Default, Clone)]
-pub struct Pool {
-    pub pos: Vec<u32>,
-    pub neg: Vec<u32>,
-}
 
 /// A score as a u32 whose ascending order is the score's descending order (−0 and +0 are one
 /// score, as for numpy), so pools sort with a radix sort and compare as integers.
@@ -82,6 +75,12 @@ const BUCKETS: usize = 1 << 16;
 /// Fewer keys than this are sorted whole rather than by bucket.
 const BUCKETED_FROM: usize = 4 * BUCKETS;
 
+/// The tag of a key on side `positive` in run `run` (below [`MAX_RUNS`]).
+#[inline]
+pub fn tag(positive: bool, run: u8) -> u8 {
+    (u8::from(positive) << 3) | run
+}
+
 /// AUROC, FPR@95 (first ROC point with TPR > 0.95), its threshold, and AP.
 pub fn point_metrics(pos: &[&[u32]], neg: &[&[u32]]) -> PointMetrics {
     point_metrics_by_run(pos, neg, false).0
@@ -96,13 +95,27 @@ pub fn point_metrics_by_run(
     neg: &[&[u32]],
     per_run: bool,
 ) -> (PointMetrics, Vec<Option<f64>>) {
-    let (m, run_ap, _) = curve_pass(pos, neg, per_run);
+    let (m, run_ap, _) = runs_pass(pos, neg, per_run);
     (m, run_ap)
 }
 
-/// [`point_metrics_by_run`], with the number of ROC points drop_intermediate kept (0 without
-/// negatives), for the tests' oracle.
-fn curve_pass(
+/// [`point_metrics_by_run`] of keys each with its own [`tag`], `per_tag[t]` of them tagged
+/// `t`: the pooled metrics and the AP of each of the first `runs` runs.
+pub fn tagged_metrics(
+    keys: &[u32],
+    tags: &[u8],
+    per_tag: &[u64; 16],
+    runs: usize,
+) -> (PointMetrics, Vec<Option<f64>>) {
+    assert_eq!(keys.len(), tags.len(), "a tag a key");
+    assert!(runs <= MAX_RUNS, "at most {MAX_RUNS} runs a side");
+    let (m, run_ap, _) = curve_pass(&Source::Tagged { keys, tags }, per_tag, runs);
+    (m, run_ap)
+}
+
+/// [`point_metrics_by_run`], with the number of ROC points drop_intermediate kept, for the
+/// tests' oracle.
+fn runs_pass(
     pos: &[&[u32]],
     neg: &[&[u32]],
     per_run: bool,
@@ -111,8 +124,37 @@ fn curve_pass(
         pos.len() <= MAX_RUNS && neg.len() <= MAX_RUNS,
         "at most {MAX_RUNS} runs a side"
     );
-    let np = pos.iter().map(|r| r.len() as u64).sum::<u64>();
-    let nn = neg.iter().map(|r| r.len() as u64).sum::<u64>();
+    let runs = if per_run {
+        assert_eq!(pos.len(), neg.len(), "per-run metrics need paired runs");
+        pos.len()
+    } else {
+        0
+    };
+    let tagged: Vec<(&[u32], u8)> = (pos.iter().enumerate())
+        .map(|(k, r)| (*r, tag(true, k as u8)))
+        .chain(
+            neg.iter()
+                .enumerate()
+                .map(|(k, r)| (*r, tag(false, k as u8))),
+        )
+        .collect();
+    let mut per_tag = [0u64; 16];
+    for (r, t) in &tagged {
+        per_tag[*t as usize] += r.len() as u64;
+    }
+    curve_pass(&Source::Runs(tagged), &per_tag, runs)
+}
+
+/// The pass over every key of `source`, `per_tag[t]` of them tagged `t`; the AP of each of
+/// the first `runs` runs; and the number of ROC points drop_intermediate kept (0 without
+/// negatives).
+fn curve_pass(
+    source: &Source,
+    per_tag: &[u64; 16],
+    runs: usize,
+) -> (PointMetrics, Vec<Option<f64>>, u64) {
+    let np = per_tag[POSITIVE as usize..].iter().sum::<u64>();
+    let nn = per_tag[..POSITIVE as usize].iter().sum::<u64>();
     let mut m = PointMetrics {
         auroc: None,
         fpr95: None,
@@ -121,17 +163,12 @@ fn curve_pass(
         positives: np,
         negatives: nn,
     };
-    let runs = if per_run {
-        assert_eq!(pos.len(), neg.len(), "per-run metrics need paired runs");
-        pos.len()
-    } else {
-        0
-    };
     if np == 0 {
         return (m, vec![None; runs], 0);
     }
-    let mut walk = Walk::new(np, nn, &pos[..runs]);
-    for_each_sorted_chunk(pos, neg, |chunk| walk.chunk(chunk));
+    let run_len: Vec<u64> = per_tag[POSITIVE as usize..][..runs].to_vec();
+    let mut walk = Walk::new(np, nn, run_len.clone());
+    for_each_sorted_chunk(source, |chunk| walk.chunk(chunk));
     let Walk {
         ap,
         run_ap,
@@ -141,7 +178,7 @@ fn curve_pass(
     } = walk;
     m.ap = Some(100.0 * ap.value());
     let run_ap: Vec<Option<f64>> = (0..runs)
-        .map(|k| (!pos[k].is_empty()).then(|| 100.0 * run_ap[k].value()))
+        .map(|k| (run_len[k] > 0).then(|| 100.0 * run_ap[k].value()))
         .collect();
     if nn == 0 {
         return (m, run_ap, 0); // sklearn: FPR undefined without negatives
@@ -155,44 +192,68 @@ fn curve_pass(
     (m, run_ap, roc.kept)
 }
 
-/// Every key of the runs, tagged with its side and run (`key << 4 | tag`), handed to `f` in
+/// Keys with their tags, as the sort reads them.
+enum Source<'a> {
+    /// Runs of keys, a tag a run.
+    Runs(Vec<(&'a [u32], u8)>),
+    /// Keys, a tag a key.
+    Tagged { keys: &'a [u32], tags: &'a [u8] },
+}
+
+impl Source<'_> {
+    fn len(&self) -> usize {
+        match self {
+            Source::Runs(runs) => runs.iter().map(|(r, _)| r.len()).sum(),
+            Source::Tagged { keys, .. } => keys.len(),
+        }
+    }
+
+    #[inline(always)]
+    fn for_each_key(&self, mut f: impl FnMut(u32)) {
+        match self {
+            Source::Runs(runs) => runs.iter().for_each(|(r, _)| r.iter().for_each(|&k| f(k))),
+            Source::Tagged { keys, .. } => keys.iter().for_each(|&k| f(k)),
+        }
+    }
+
+    #[inline(always)]
+    fn for_each_tagged(&self, mut f: impl FnMut(u32, u8)) {
+        match self {
+            Source::Runs(runs) => runs
+                .iter()
+                .for_each(|(r, t)| r.iter().for_each(|&k| f(k, *t))),
+            Source::Tagged { keys, tags } => keys.iter().zip(*tags).for_each(|(&k, &t)| f(k, t)),
+        }
+    }
+}
+
+/// Every key of `source`, tagged with its side and run (`key << 4 | tag`), handed to `f` in
 /// ascending key order, a chunk at a time; equal keys are always in one chunk. Large pools go
 /// by bucket: one counting pass on the keys' top 16 bits, one scatter that packs each key's low
 /// 16 bits with its tag into 4 bytes, then each bucket sorted on those 16 bits while it is in
 /// cache and handed on at once (the pooled keys are written once, and never merged).
-fn for_each_sorted_chunk(pos: &[&[u32]], neg: &[&[u32]], mut f: impl FnMut(Chunk)) {
-    let runs: Vec<(&[u32], u64)> = (pos.iter().enumerate())
-        .map(|(k, r)| (*r, POSITIVE | k as u64))
-        .chain(neg.iter().enumerate().map(|(k, r)| (*r, k as u64)))
-        .collect();
-    let n: usize = runs.iter().map(|(r, _)| r.len()).sum();
+fn for_each_sorted_chunk(source: &Source, mut f: impl FnMut(Chunk)) {
+    let n = source.len();
     if n < BUCKETED_FROM {
         let mut all: Vec<u64> = Vec::with_capacity(n);
-        for (r, tag) in &runs {
-            all.extend(r.iter().map(|&k| (u64::from(k) << 4) | tag));
-        }
+        source.for_each_tagged(|k, t| all.push((u64::from(k) << 4) | u64::from(t)));
         radsort::sort(&mut all);
         f(Chunk::Tagged(&all));
         return;
     }
     let mut start = vec![0usize; BUCKETS + 1];
-    for (r, _) in &runs {
-        for &k in r.iter() {
-            start[(k >> 16) as usize + 1] += 1;
-        }
-    }
+    source.for_each_key(|k| start[(k >> 16) as usize + 1] += 1);
     for b in 0..BUCKETS {
         start[b + 1] += start[b];
     }
     let mut next = start.clone();
-    let mut packed = vec![0u32; n];
-    for (r, tag) in &runs {
-        for &k in r.iter() {
-            let b = (k >> 16) as usize;
-            packed[next[b]] = ((k & 0xFFFF) << 4) | *tag as u32;
-            next[b] += 1;
-        }
-    }
+    let mut packed = super::huge_pages::HugeVec::<u32>::zeroed(n);
+    let packed = packed.as_mut_slice();
+    source.for_each_tagged(|k, t| {
+        let b = (k >> 16) as usize;
+        packed[next[b]] = ((k & 0xFFFF) << 4) | u32::from(t);
+        next[b] += 1;
+    });
     let mut tmp = Vec::new();
     for b in 0..BUCKETS {
         let bucket = &mut packed[start[b]..start[b + 1]];
@@ -279,8 +340,8 @@ struct Walk {
 }
 
 impl Walk {
-    fn new(np: u64, nn: u64, paired_pos: &[&[u32]]) -> Self {
-        let runs = paired_pos.len();
+    fn new(np: u64, nn: u64, run_len: Vec<u64>) -> Self {
+        let runs = run_len.len();
         Walk {
             tp: 0,
             fp: 0,
@@ -289,7 +350,7 @@ impl Walk {
             prev_tp: 0,
             run_ap: (0..runs).map(|_| Sum::default()).collect(),
             run_prev_tp: vec![0; runs],
-            run_len: paired_pos.iter().map(|r| r.len() as u64).collect(),
+            run_len,
             roc: Roc {
                 np,
                 nn,
@@ -571,7 +632,8 @@ mod tests {
             want.sort_unstable();
             let mut got: Vec<u64> = Vec::new();
             let mut spans: Vec<(u64, u64)> = Vec::new();
-            for_each_sorted_chunk(&[p], &[n0, n1, n2], |chunk| {
+            let source = Source::Runs(vec![(p, 8), (n0, 0), (n1, 1), (n2, 2)]);
+            for_each_sorted_chunk(&source, |chunk| {
                 let chunk = chunk.tagged();
                 spans.push((chunk[0] >> 4, chunk[chunk.len() - 1] >> 4));
                 got.extend_from_slice(&chunk);
@@ -733,7 +795,7 @@ mod tests {
             let (want, want_kept) = sklearn_on_arrays(&pos, &neg);
             let p: Vec<&[u32]> = pos.iter().map(Vec::as_slice).collect();
             let n: Vec<&[u32]> = neg.iter().map(Vec::as_slice).collect();
-            let (got, run_ap, kept) = curve_pass(&p, &n, true);
+            let (got, run_ap, kept) = runs_pass(&p, &n, true);
             assert_eq!(bits(got), bits(want), "case {case}, grid {grid}");
             // Each run's AP is the oracle's on the pair alone.
             for (k, ap) in run_ap.iter().enumerate() {

@@ -3,6 +3,7 @@
 
 pub mod cluster;
 pub mod curve;
+mod huge_pages;
 pub mod miou;
 pub mod object;
 pub mod predictions;
@@ -20,7 +21,8 @@ use crate::layout::{list_scans, ScanRef};
 use crate::manifest::{BaseLayout, LabelTable};
 
 use cluster::{cluster, Clustering, ThresholdRule};
-use curve::{key, point_metrics_by_run, PointMetrics, Pool};
+use curve::{key, tag, tagged_metrics, PointMetrics};
+use huge_pages::HugeVec;
 use miou::{Confusion, SemanticMetrics};
 use object::{match_scan, object_metrics, ObjectCounts, ObjectMetrics};
 use predictions::{read_scores, scan_scores, Method};
@@ -414,34 +416,26 @@ fn evaluated_bin(range: f32, semantic: u16) -> u8 {
     }
 }
 
-/// The point-level pools of one method: the float32 score keys of the evaluated points by
-/// range bin, anomalies and the rest apart, 4 bytes a point. `score` and the Python
-/// `PointMetrics` both pool through it.
-#[derive(Debug, Clone)]
+/// The point-level pool of one method: the float32 score key of each evaluated point and its
+/// tag (anomaly or not, range bin), 5 bytes a point, in two buffers that grow into huge pages
+/// ([`HugeVec`]). `score` and the Python `PointMetrics` both pool through it.
+#[derive(Debug, Clone, Default)]
 pub struct PointPools {
-    bins: Vec<Pool>,
-}
-
-impl Default for PointPools {
-    fn default() -> Self {
-        Self::new()
-    }
+    keys: HugeVec<u32>,
+    tags: HugeVec<u8>,
+    /// How many points carry each tag.
+    per_tag: [u64; 16],
 }
 
 impl PointPools {
     pub fn new() -> Self {
-        PointPools {
-            bins: vec![Pool::default(); RANGE_BINS.len()],
-        }
+        Self::default()
     }
 
     /// One scan's points, with their bins from [`evaluated_bins`] and their scores.
     pub fn add(&mut self, bin: &[u8], anomaly: impl Fn(usize) -> bool, scores: &[f32]) {
-        for (k, (&b, &score)) in bin.iter().zip(scores).enumerate() {
-            if b != NOT_EVALUATED {
-                self.push(b, anomaly(k), score);
-            }
-        }
+        let points = (bin.iter().zip(scores).enumerate()).map(|(k, (&b, &s))| (b, anomaly(k), s));
+        self.extend(bin.len().min(scores.len()), points);
     }
 
     /// As [`PointPools::add`], with the anomalies given by the labels (for bins worked out once
@@ -453,11 +447,9 @@ impl PointPools {
         anomaly_label: u16,
         scores: &[f32],
     ) {
-        for ((&b, l), &score) in bin.iter().zip(labels).zip(scores) {
-            if b != NOT_EVALUATED {
-                self.push(b, l.semantic() == anomaly_label, score);
-            }
-        }
+        let points = (bin.iter().zip(labels).zip(scores))
+            .map(|((&b, l), &s)| (b, l.semantic() == anomaly_label, s));
+        self.extend(bin.len().min(labels.len()).min(scores.len()), points);
     }
 
     /// One scan's points with their labels and scores, each point's bin worked out as it is
@@ -471,60 +463,86 @@ impl PointPools {
         scores: &[f32],
     ) {
         let edges = squared_edges();
-        for ((p, l), &score) in points.iter().zip(labels).zip(scores) {
-            let b = if l.semantic() == 0 {
+        let pooled = (points.iter().zip(labels).zip(scores)).map(|((p, l), &s)| {
+            let bin = if l.semantic() == 0 {
                 NOT_EVALUATED
             } else {
                 edges.bin(stu_range_squared(p))
             };
-            if b != NOT_EVALUATED {
-                self.push(b, l.semantic() == anomaly_label, score);
-            }
-        }
+            (bin, l.semantic() == anomaly_label, s)
+        });
+        self.extend(points.len().min(labels.len()).min(scores.len()), pooled);
     }
 
-    #[inline]
-    fn push(&mut self, bin: u8, anomaly: bool, score: f32) {
-        let pool = &mut self.bins[bin as usize];
-        if anomaly {
-            pool.pos.push(key(score));
-        } else {
-            pool.neg.push(key(score));
+    /// Pool the evaluated ones of at most `n` points (bin, anomaly, score). Every point is
+    /// written at the end of the buffers and the end moves past it only if it is evaluated: no
+    /// branch a point, and one cursor, kept in a register (ten pools' pushes each went through
+    /// a length and a capacity in memory).
+    #[inline(always)]
+    fn extend(&mut self, n: usize, points: impl Iterator<Item = (u8, bool, f32)>) {
+        let start = self.keys.len();
+        let keys = &mut self.keys.spare(n)[..n];
+        let tags = &mut self.tags.spare(n)[..n];
+        let mut end = 0;
+        for (bin, anomaly, score) in points {
+            keys[end] = key(score);
+            tags[end] = tag(anomaly, bin);
+            end += usize::from(bin != NOT_EVALUATED);
         }
+        self.keys.commit(end);
+        self.tags.commit(end);
+        count_tags(&self.tags.as_slice()[start..], &mut self.per_tag);
     }
 
     /// Move another's points in (a pool is a multiset: the order of appends changes nothing).
     pub fn append(&mut self, other: PointPools) {
-        for (dst, src) in self.bins.iter_mut().zip(other.bins) {
-            for (d, s) in [(&mut dst.pos, src.pos), (&mut dst.neg, src.neg)] {
-                if d.is_empty() {
-                    *d = s; // a move, not a copy
-                } else {
-                    d.extend_from_slice(&s);
-                }
-            }
+        if self.keys.is_empty() {
+            *self = other; // a move, not a copy
+            return;
+        }
+        self.keys.extend_from_slice(other.keys.as_slice());
+        self.tags.extend_from_slice(other.tags.as_slice());
+        for (a, b) in self.per_tag.iter_mut().zip(other.per_tag) {
+            *a += b;
         }
     }
 
-    /// The pooled metrics and the AP of each range bin, from one sort of all the pools' keys
-    /// (the pools stay as they are: more points may be added afterwards).
+    /// The pooled metrics and the AP of each range bin, from one sort of all the pool's keys
+    /// (the pool stays as it is: more points may be added afterwards).
     pub fn metrics(&self) -> (PointMetrics, Vec<RangeBin>) {
-        let pos: Vec<&[u32]> = self.bins.iter().map(|b| b.pos.as_slice()).collect();
-        let neg: Vec<&[u32]> = self.bins.iter().map(|b| b.neg.as_slice()).collect();
-        let (pooled, bin_ap) = point_metrics_by_run(&pos, &neg, true);
-        let range_ap = self
-            .bins
-            .iter()
+        let bins = RANGE_BINS.len();
+        let (keys, tags) = (self.keys.as_slice(), self.tags.as_slice());
+        let (pooled, bin_ap) = tagged_metrics(keys, tags, &self.per_tag, bins);
+        let range_ap = (0..bins)
             .zip(bin_ap)
-            .enumerate()
-            .map(|(b, (pool, ap))| RangeBin {
+            .map(|(b, ap)| RangeBin {
                 range_m: [RANGE_BINS[b].0, RANGE_BINS[b].1],
                 ap,
-                positives: pool.pos.len() as u64,
-                negatives: pool.neg.len() as u64,
+                positives: self.per_tag[tag(true, b as u8) as usize],
+                negatives: self.per_tag[tag(false, b as u8) as usize],
             })
             .collect();
         (pooled, range_ap)
+    }
+}
+
+/// Add how many of `tags` carry each tag to `per_tag`: four counts in turn, so that a run of
+/// one tag (neighbouring points share a bin) is not one chain of increments of one counter.
+fn count_tags(tags: &[u8], per_tag: &mut [u64; 16]) {
+    let mut counts = [[0u64; 16]; 4];
+    let mut quads = tags.chunks_exact(4);
+    for q in &mut quads {
+        for (c, &t) in counts.iter_mut().zip(q) {
+            c[usize::from(t & 15)] += 1;
+        }
+    }
+    for &t in quads.remainder() {
+        counts[0][usize::from(t & 15)] += 1;
+    }
+    for c in counts {
+        for (a, b) in per_tag.iter_mut().zip(c) {
+            *a += b;
+        }
     }
 }
 
@@ -688,6 +706,71 @@ fn score_scan(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The pools' metrics are those of the evaluated points' keys gathered into plain runs by
+    /// bin and side: scans pooled three ways, one pool appended to another, past the sort's
+    /// bucketing threshold and the buffers' first growth (3.3 M points).
+    #[test]
+    fn pooled_points_score_as_their_runs_by_bin_and_side() {
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let (mut pos, mut neg) = (vec![Vec::new(); 5], vec![Vec::new(); 5]);
+        let (mut a, mut b) = (PointPools::new(), PointPools::new());
+        for scan in 0..13 {
+            let n = 250_000 + scan * 7;
+            let points: Vec<Point> = (0..n)
+                .map(|_| {
+                    let r = (next() % 60_000) as f32 / 1000.0; // 0-60 m: some out of range
+                    [r * 0.6, r * 0.8, 0.0, 0.0]
+                })
+                .collect();
+            let labels: Vec<Label> = (0..n)
+                .map(|_| match next() % 100 {
+                    0..=4 => Label(0),         // unlabelled: not evaluated
+                    5..=7 => Label::new(2, 1), // anomaly
+                    _ => Label(40),
+                })
+                .collect();
+            let scores: Vec<f32> = (0..n).map(|_| (next() % 4096) as f32 / 4096.0).collect();
+            let bins = bins(n, |k| stu_range(&points[k]), |k| labels[k].semantic());
+            for k in 0..n {
+                if bins[k] != NOT_EVALUATED {
+                    let side = if labels[k].semantic() == 2 {
+                        &mut pos
+                    } else {
+                        &mut neg
+                    };
+                    side[bins[k] as usize].push(key(scores[k]));
+                }
+            }
+            let pool = if scan % 2 == 0 { &mut a } else { &mut b };
+            match scan % 3 {
+                0 => pool.add_scan(&points, &labels, 2, &scores),
+                1 => pool.add_labelled(&bins, &labels, 2, &scores),
+                _ => pool.add(&bins, |k| labels[k].semantic() == 2, &scores),
+            }
+        }
+        a.append(b);
+        let p: Vec<&[u32]> = pos.iter().map(Vec::as_slice).collect();
+        let n: Vec<&[u32]> = neg.iter().map(Vec::as_slice).collect();
+        let (want, want_ap) = curve::point_metrics_by_run(&p, &n, true);
+        let (got, bins) = a.metrics();
+        assert_eq!(got, want);
+        for (k, bin) in bins.iter().enumerate() {
+            assert_eq!(
+                bin.ap.map(f64::to_bits),
+                want_ap[k].map(f64::to_bits),
+                "bin {k}"
+            );
+            assert_eq!(bin.positives, pos[k].len() as u64, "bin {k}");
+            assert_eq!(bin.negatives, neg[k].len() as u64, "bin {k}");
+        }
+    }
 
     #[test]
     fn range_bin_is_the_range_bins_table() {
