@@ -100,9 +100,11 @@ impl<T: Pod> HugeVec<T> {
         }
     }
 
-    /// Room for `n` more: the ordinary allocation grown while it stays small, else a new
-    /// mapping of twice the capacity (or more), advised before it is touched, with the values
-    /// copied over.
+    /// Room for `n` more: the ordinary allocation grown while it stays small, else the mapping
+    /// to twice the capacity (or more), its new pages advised before they are touched: moved by
+    /// the kernel on Linux (no copy, and no new pages for the values: every page the system
+    /// hands out it zeroes, which dominated once the values were copied into fresh huge pages
+    /// at each growth), copied into a new mapping elsewhere.
     fn reserve(&mut self, n: usize) {
         let need = self.len.checked_add(n).expect("capacity overflow");
         if need <= self.capacity() {
@@ -117,6 +119,11 @@ impl<T: Pod> HugeVec<T> {
             .max(2 * self.capacity() * size)
             .max(2 * Self::SMALL_BYTES)
             .next_multiple_of(2 << 20);
+        if let Some(map) = &mut self.map {
+            if grow_in_place(map, bytes) {
+                return;
+            }
+        }
         let mut map = MmapMut::map_anon(bytes)
             .unwrap_or_else(|e| panic!("no memory for {bytes} bytes of score pools: {e}"));
         // Advice only (see the module): ignored where it cannot be taken.
@@ -126,6 +133,22 @@ impl<T: Pod> HugeVec<T> {
         self.map = Some(map);
         self.small = Vec::new();
     }
+}
+
+/// Grow an anonymous mapping to `bytes` by `mremap` (the kernel may move it: its pages go
+/// along, the new ones are zero-filled and inherit the advice); false where that fails.
+#[cfg(target_os = "linux")]
+fn grow_in_place(map: &mut MmapMut, bytes: usize) -> bool {
+    // SAFETY: the mapping is anonymous and private to this buffer (no file whose end it could
+    // pass, no other view of it), and it is borrowed mutably here, so nothing points into it
+    // while it moves.
+    let moved = unsafe { map.remap(bytes, memmap2::RemapOptions::new().may_move(true)) };
+    moved.is_ok()
+}
+
+#[cfg(not(target_os = "linux"))]
+fn grow_in_place(_: &mut MmapMut, _: usize) -> bool {
+    false
 }
 
 impl<T: Pod> Default for HugeVec<T> {
