@@ -10,6 +10,7 @@ pub mod predictions;
 pub mod table;
 mod text_scores;
 
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
@@ -434,8 +435,12 @@ impl PointPools {
 
     /// One scan's points, with their bins from [`evaluated_bins`] and their scores.
     pub fn add(&mut self, bin: &[u8], anomaly: impl Fn(usize) -> bool, scores: &[f32]) {
-        let points = (bin.iter().zip(scores).enumerate()).map(|(k, (&b, &s))| (b, anomaly(k), s));
-        self.extend(bin.len().min(scores.len()), points);
+        self.add_blocks(bin.len().min(scores.len()), |r, keys, tags| {
+            for (i, k) in r.enumerate() {
+                keys[i] = key(scores[k]);
+                tags[i] = tag(anomaly(k), bin[k]);
+            }
+        });
     }
 
     /// As [`PointPools::add`], with the anomalies given by the labels (for bins worked out once
@@ -447,14 +452,18 @@ impl PointPools {
         anomaly_label: u16,
         scores: &[f32],
     ) {
-        let points = (bin.iter().zip(labels).zip(scores))
-            .map(|((&b, l), &s)| (b, l.semantic() == anomaly_label, s));
-        self.extend(bin.len().min(labels.len()).min(scores.len()), points);
+        let n = bin.len().min(labels.len()).min(scores.len());
+        self.add_blocks(n, |r, keys, tags| {
+            for (i, k) in r.enumerate() {
+                keys[i] = key(scores[k]);
+                tags[i] = tag(labels[k].semantic() == anomaly_label, bin[k]);
+            }
+        });
     }
 
     /// One scan's points with their labels and scores, each point's bin worked out as it is
     /// pooled (the loop `score` runs on every point of a scored scan: no bin vector, no
-    /// per-point closure, no index).
+    /// per-point closure, no branch; the compiler runs it four points at a time).
     pub fn add_scan(
         &mut self,
         points: &[Point],
@@ -463,31 +472,41 @@ impl PointPools {
         scores: &[f32],
     ) {
         let edges = squared_edges();
-        let pooled = (points.iter().zip(labels).zip(scores)).map(|((p, l), &s)| {
-            let bin = if l.semantic() == 0 {
-                NOT_EVALUATED
-            } else {
-                edges.bin(stu_range_squared(p))
-            };
-            (bin, l.semantic() == anomaly_label, s)
+        let n = points.len().min(labels.len()).min(scores.len());
+        self.add_blocks(n, |r, keys, tags| {
+            let (p, l, s) = (&points[r.clone()], &labels[r.clone()], &scores[r]);
+            for i in 0..p.len() {
+                let semantic = l[i].semantic();
+                let bin = edges.bin(stu_range_squared(&p[i]));
+                let bin = if semantic == 0 { NOT_EVALUATED } else { bin };
+                keys[i] = key(s[i]);
+                tags[i] = tag(semantic == anomaly_label, bin);
+            }
         });
-        self.extend(points.len().min(labels.len()).min(scores.len()), pooled);
     }
 
-    /// Pool the evaluated ones of at most `n` points (bin, anomaly, score). Every point is
-    /// written at the end of the buffers and the end moves past it only if it is evaluated: no
-    /// branch a point, and one cursor, kept in a register (ten pools' pushes each went through
-    /// a length and a capacity in memory).
+    /// Pool `n` points a block at a time: `fill(range, keys, tags)` writes the key and tag of
+    /// each point of the range (a point not evaluated is tagged `tag(side, NOT_EVALUATED)`,
+    /// which is `NOT_EVALUATED`: all its bits are set) in a loop the compiler can vectorise,
+    /// then the evaluated ones are moved to the end of the buffers, each written there and the
+    /// end moved past it only if it is evaluated: no branch, one cursor in a register.
     #[inline(always)]
-    fn extend(&mut self, n: usize, points: impl Iterator<Item = (u8, bool, f32)>) {
+    fn add_blocks(&mut self, n: usize, mut fill: impl FnMut(Range<usize>, &mut [u32], &mut [u8])) {
+        const BLOCK: usize = 2048;
+        let (mut block_keys, mut block_tags) = ([0u32; BLOCK], [0u8; BLOCK]);
         let start = self.keys.len();
         let keys = &mut self.keys.spare(n)[..n];
         let tags = &mut self.tags.spare(n)[..n];
         let mut end = 0;
-        for (bin, anomaly, score) in points {
-            keys[end] = key(score);
-            tags[end] = tag(anomaly, bin);
-            end += usize::from(bin != NOT_EVALUATED);
+        for from in (0..n).step_by(BLOCK) {
+            let m = BLOCK.min(n - from);
+            let (bk, bt) = (&mut block_keys[..m], &mut block_tags[..m]);
+            fill(from..from + m, bk, bt);
+            for (&k, &t) in bk.iter().zip(bt.iter()) {
+                keys[end] = k;
+                tags[end] = t;
+                end += usize::from(t != NOT_EVALUATED);
+            }
         }
         self.keys.commit(end);
         self.tags.commit(end);
