@@ -285,6 +285,24 @@ mod tests {
                 }
             }
         }
+        // nuScenes records (5 floats) and single values (scores), each across blocks.
+        let sweep: Vec<[f32; 5]> = (0..300)
+            .map(|i| [finite[i % 8], 1.0, -2.0, 0.5, 3.0])
+            .collect();
+        assert_eq!(first_non_finite(&sweep), None);
+        for at in [0, 50, 51, 52, 102, 103, 299] {
+            for coord in 0..5 {
+                let mut p = sweep.clone();
+                p[at][coord] = f32::NAN;
+                assert_eq!(first_non_finite(&p), Some(at), "sweep {at}.{coord}");
+            }
+        }
+        let scores: Vec<[f32; 1]> = (0..1000).map(|i| [finite[i % 8]]).collect();
+        for at in [0, 255, 256, 257, 511, 999] {
+            let mut v = scores.clone();
+            v[at][0] = f32::NEG_INFINITY;
+            assert_eq!(first_non_finite(&v), Some(at), "score {at}");
+        }
     }
 
     #[test]
