@@ -1,7 +1,7 @@
 //! Point-level metrics exactly as scikit-learn computes them (`roc_curve` with its default
 //! `drop_intermediate=True`, `auc`, `average_precision_score`), on float32 scores as the STU
-//! script casts them. A point costs its 4-byte key and, when pooled with others, a 1-byte tag
-//! (its side and range bin); the sort packs each key's low half with its tag into 4 bytes.
+//! script casts them. A pooled point costs its 4-byte key and a 1-byte tag (its side and range
+//! bin); the sort packs each key's low half with its tag into 4 more bytes.
 
 use serde::Serialize;
 
@@ -78,7 +78,7 @@ const BUCKETED_FROM: usize = 4 * BUCKETS;
 /// The tag of a key on side `positive` in run `run` (below [`MAX_RUNS`]).
 #[inline]
 pub fn tag(positive: bool, run: u8) -> u8 {
-    (u8::from(positive) << 3) | run
+    (u8::from(positive) * POSITIVE as u8) | run
 }
 
 /// AUROC, FPR@95 (first ROC point with TPR > 0.95), its threshold, and AP.
