@@ -264,6 +264,37 @@ mod plain {
         _mm_movemask_epi8(_mm_cmpeq_epi8(v, _mm_set1_epi8(b as i8))) as u32
     }
 
+    /// The shuffle that right-aligns the `n` digits of a plain line, `whole` of them before its
+    /// point, after `sign` bytes of minus: lane k takes digit j = k - (16 - n), at byte sign + j,
+    /// one further on after the point; a lane before the first digit reads 0 (its index has
+    /// the high bit set). Indexed `[sign][n][whole]` (n <= 15, whole <= n).
+    const ALIGN_DIGITS: [[[[u8; 16]; 16]; 16]; 2] = {
+        let mut t = [[[[0u8; 16]; 16]; 16]; 2];
+        let mut sign = 0;
+        while sign < 2 {
+            let mut n = 0;
+            while n < 16 {
+                let mut whole = 0;
+                while whole <= n {
+                    let mut k = 0;
+                    while k < 16 {
+                        let j = k as i32 - (16 - n as i32);
+                        t[sign][n][whole][k] = if j < 0 {
+                            0x80
+                        } else {
+                            (sign as i32 + j + (j >= whole as i32) as i32) as u8
+                        };
+                        k += 1;
+                    }
+                    whole += 1;
+                }
+                n += 1;
+            }
+            sign += 1;
+        }
+        t
+    };
+
     /// The value and length of the plain line at the start of `v`, if it is one.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "ssse3")]
@@ -290,16 +321,13 @@ mod plain {
         } else {
             point.trailing_zeros() - sign
         };
-        // Lane k of the 16 right-aligned digits takes digit j = k - (16 - n): byte sign + j,
-        // one further on after the point; lanes before the first digit read 0.
-        let lane = _mm_setr_epi8(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-        let j = _mm_add_epi8(lane, _mm_set1_epi8(n as i8 - 16));
-        let past_point = _mm_cmpgt_epi8(j, _mm_set1_epi8(whole as i8 - 1));
-        let from = _mm_sub_epi8(_mm_add_epi8(j, _mm_set1_epi8(sign as i8)), past_point);
-        let from = _mm_or_si128(from, _mm_cmpgt_epi8(_mm_setzero_si128(), j));
+        let from = &ALIGN_DIGITS[sign as usize][n as usize][whole as usize];
+        // SAFETY: a table row is 16 bytes.
+        let from = unsafe { _mm_loadu_si128(from.as_ptr().cast()) };
         let digit_values = _mm_sub_epi8(v, _mm_set1_epi8(b'0' as i8));
         let m = number(_mm_shuffle_epi8(digit_values, from));
-        let x = m as f64 / POW10_NEAREST[37 + (n - whole) as usize];
+        // m < 10^15 < 2^63: the signed conversion is exact and one instruction.
+        let x = (m as i64) as f64 / POW10_NEAREST[37 + (n - whole) as usize];
         Some(((if sign == 1 { -x } else { x }) as f32, len))
     }
 
