@@ -20,7 +20,12 @@ impl<T: bytemuck::Pod> Mapped<T> {
     /// Map `path`; `Ok(Err(size))` when its size is not a whole number of records.
     pub fn open(path: &Path) -> Result<std::result::Result<Self, usize>> {
         let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-        let size = file.metadata().map_err(|e| Error::io(path, e))?.len() as usize;
+        let meta = file.metadata().map_err(|e| Error::io(path, e))?;
+        // A directory opens on Linux and fails only at the mapping, as "No such device".
+        if !meta.is_file() {
+            return Err(Error::invalid(path, "not a regular file"));
+        }
+        let size = meta.len() as usize;
         if !size.is_multiple_of(std::mem::size_of::<T>()) {
             return Ok(Err(size));
         }
@@ -79,5 +84,14 @@ mod tests {
         let missing = dir.path().join("missing.bin");
         let e = Mapped::<u8>::open(&missing).err().unwrap().to_string();
         assert!(e.contains("missing.bin"), "{e}");
+
+        // A folder where a file should be (a scan id reused as a folder name) is named as such.
+        let folder = dir.path().join("000012.bin");
+        std::fs::create_dir(&folder).unwrap();
+        let e = Mapped::<f32>::open(&folder).err().unwrap().to_string();
+        assert!(
+            e.contains("000012.bin") && e.contains("not a regular file"),
+            "{e}"
+        );
     }
 }
