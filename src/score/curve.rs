@@ -166,12 +166,12 @@ fn curve_pass(
     if np == 0 {
         return (m, vec![None; runs], 0);
     }
-    let run_len: Vec<u64> = per_tag[POSITIVE as usize..][..runs].to_vec();
-    let mut walk = Walk::new(np, nn, run_len.clone());
+    let mut walk = Walk::new(np, nn, per_tag[POSITIVE as usize..][..runs].to_vec());
     for_each_sorted_chunk(source, |chunk| walk.chunk(chunk));
     let Walk {
         ap,
         run_ap,
+        run_len,
         mut roc,
         window,
         ..
