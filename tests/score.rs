@@ -265,6 +265,16 @@ fn bad_predictions_are_named_errors_and_print_no_metric() {
     let e = score(&[]);
     assert!(e.contains("000099.txt") && e.contains("extra"), "{e}");
     std::fs::remove_file(scores.join("000099.txt")).unwrap();
+    // Two score files for one scan (a stale .txt beside a new .bin): neither is guessed.
+    let bin = scores.join("000002.bin");
+    let values: Vec<f32> = good.lines().map(|l| l.parse().unwrap()).collect();
+    std::fs::write(&bin, bytemuck::cast_slice(&values)).unwrap();
+    let e = score(&[]);
+    assert!(
+        e.contains("000002.bin") && e.contains("000002.txt") && e.contains("two score files"),
+        "{e}"
+    );
+    std::fs::remove_file(&bin).unwrap();
     // Empty predictions folder.
     let empty = dir.path().join("empty");
     std::fs::create_dir_all(&empty).unwrap();

@@ -43,25 +43,34 @@ impl Method {
         })
     }
 
+    /// The one score file of scan `s`: `.txt`, `.bin` or `.npy`. Two of them for one scan are
+    /// an error: which one a method meant (a stale `.txt` beside a new `.bin`) is not ours to
+    /// guess.
     pub fn score_path(&self, s: &ScanRef) -> Result<PathBuf> {
         let dir = self.root.join("sequences").join(&s.sequence).join("scores");
-        let txt = dir.join(format!("{}.txt", s.id));
-        if txt.exists() {
-            return Ok(txt);
+        let mut present = ["txt", "bin", "npy"]
+            .into_iter()
+            .map(|ext| dir.join(format!("{}.{ext}", s.id)))
+            .filter(|p| p.exists());
+        match (present.next(), present.next()) {
+            (Some(p), None) => Ok(p),
+            (Some(p), Some(q)) => Err(Error::invalid(
+                &q,
+                format!(
+                    "two score files for scan {}: this one and {}; keep one",
+                    s.key(),
+                    p.display()
+                ),
+            )),
+            (None, _) => Err(Error::invalid(
+                dir.join(&s.id),
+                format!(
+                    "missing prediction: no scores for scan {} ({}.txt, .bin or .npy)",
+                    s.key(),
+                    s.id
+                ),
+            )),
         }
-        for ext in ["bin", "npy"] {
-            let p = dir.join(format!("{}.{ext}", s.id));
-            if p.exists() {
-                return Ok(p);
-            }
-        }
-        Err(Error::invalid(
-            &txt,
-            format!(
-                "missing prediction: no scores for scan {} (.txt, .bin or .npy)",
-                s.key()
-            ),
-        ))
     }
 
     pub fn semantic_path(&self, s: &ScanRef) -> PathBuf {
