@@ -30,6 +30,16 @@ pub fn hypot(x: f64, y: f64) -> f64 {
     libm::hypot(x, y)
 }
 
+#[inline]
+pub fn ln(x: f64) -> f64 {
+    libm::log(x)
+}
+
+#[inline]
+pub fn exp(x: f64) -> f64 {
+    libm::exp(x)
+}
+
 /// Azimuths (degrees, ±180) of the points of one ring, each with its tag, put in order along
 /// the turn the short way round the ±180° seam: sorted (stable, so equal azimuths keep their
 /// order), then, when the widest gap between neighbours (the first of equal ones) is wider

@@ -295,24 +295,32 @@ fn raycast_objects_on_a_real_sweep_lie_on_the_moving_sensors_rings_with_effects(
             }
         }
         let report = audit_json(&out, &[]);
-        let d = report["detectors"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|d| d["name"] == "ring-residual")
-            .unwrap()
-            .clone();
-        eprintln!(
-            "raycast {effects}: ring-residual {d} (chance AP {})",
-            report["chance_ap"]
-        );
-        (d["auroc"].as_f64().unwrap(), d["ap"].as_f64().unwrap())
+        let detector = |name: &str| {
+            let d = report["detectors"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|d| d["name"] == name)
+                .unwrap()
+                .clone();
+            eprintln!(
+                "raycast {effects}: {name} {d} (chance AP {})",
+                report["chance_ap"]
+            );
+            (d["auroc"].as_f64().unwrap(), d["ap"].as_f64().unwrap())
+        };
+        (detector("ring-residual"), detector("intensity-rarity"))
     };
-    let (plain_auroc, plain_ap) = rule("none");
-    let (auroc, ap) = rule("scan");
+    let ((plain_auroc, plain_ap), (plain_rarity, _)) = rule("none");
+    let ((auroc, ap), (rarity, rarity_ap)) = rule("scan");
     assert!(
         plain_auroc > 75.0 && plain_ap > 4.0,
         "{plain_auroc} / {plain_ap}"
     );
     assert!(auroc <= 65.0 && ap <= 2.0, "{auroc} / {ap}");
+    // The sweep's values are skewed (mean 19.85, geometric mean 12.37): objects scaled to its
+    // mean (the paper's mode) read where its values are sparse, and how common a value is
+    // finds them; with effects they read at its typical level (§5b) and it does not.
+    assert!(plain_rarity > 62.0, "{plain_rarity}");
+    assert!(rarity <= 58.0 && rarity_ap <= 2.0, "{rarity} / {rarity_ap}");
 }

@@ -54,6 +54,9 @@ const NEAREST_OBJECTS: usize = 5;
 /// within 1.5 native steps of the next, at least 2 of them non-zero).
 #[derive(Debug, Clone, PartialEq)]
 pub struct IntensityResponse {
+    /// The scan's typical intensity ([`typical_level`]): what an object of mean reflectivity
+    /// reads at on average, in place of the paper's arithmetic mean (§5b).
+    pub level: f64,
     /// Inner edges between the expected-intensity bins (quantiles of the scan's).
     pub level_edges: Vec<f64>,
     /// Per range bin (`RESPONSE_RANGES_M`), per level bin: the share of returns that read 0.
@@ -220,6 +223,7 @@ impl IntensityResponse {
             })
             .collect();
         Some(IntensityResponse {
+            level: typical_level(points),
             level_edges,
             zero_share,
             returns: counts,
@@ -281,6 +285,7 @@ impl IntensityResponse {
             .collect();
         let returns = counts.iter().map(|&n| [n; LEVELS]).collect();
         Some(IntensityResponse {
+            level: typical_level(points),
             level_edges: Vec::new(),
             zero_share,
             returns,
@@ -339,6 +344,29 @@ impl IntensityResponse {
             _ => &self.ratios[b],
         };
         read_with(self.zero_share[b][l], ratios, expected, rng)
+    }
+}
+
+/// The scan's typical intensity: the geometric mean of its non-zero values (every point, in
+/// point order; 0 when none is). Intensity is a product (reflectivity, incidence, range, the
+/// sensor's gain), and a scan's values are skewed by a few bright returns (plates, signs,
+/// paint): the real nuScenes sweep's mean is 19.85 where its median is 12 and its geometric
+/// mean 12.37, so objects scaled to the mean read where the scan's values are sparse, and how
+/// common a value is found them (AUROC 67.5 in `raycast-moving` with effects; 52.9 at the
+/// geometric mean). On KITTI, whose values are not skewed, the two agree (00/000000: 0.2941
+/// and 0.2937).
+pub fn typical_level(points: &[Point]) -> f64 {
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    for p in points {
+        if p[3] > 0.0 {
+            sum += crate::math::ln(p[3] as f64);
+            n += 1;
+        }
+    }
+    if n == 0 {
+        0.0
+    } else {
+        crate::math::exp(sum / n as f64)
     }
 }
 
@@ -428,6 +456,35 @@ mod tests {
     use super::*;
     use crate::effects::{imperfections, ResponseSource, ScanEffects};
     use crate::synth::{synthetic_scan, SensorProfile};
+
+    /// The typical level is the geometric mean of the non-zero values: zeros (no return
+    /// level) are left out, and a bright tail moves it far less than it moves the mean.
+    #[test]
+    fn the_typical_level_is_the_geometric_mean_of_the_non_zero_values() {
+        let at =
+            |v: &[f32]| typical_level(&v.iter().map(|&i| [1.0, 0.0, 0.0, i]).collect::<Vec<_>>());
+        assert!((at(&[0.0, 1.0, 4.0, 16.0, 0.0]) - 4.0).abs() < 1e-12);
+        assert_eq!(at(&[0.0, 0.0]), 0.0);
+        assert_eq!(at(&[]), 0.0);
+        // Nine returns at 10 and one plate at 250: mean 34, level 13.8 (10 · 25^0.1).
+        let mut skewed = vec![10.0f32; 9];
+        skewed.push(250.0);
+        assert!((at(&skewed) - 10.0 * 25f64.powf(0.1)).abs() < 1e-9);
+        // The estimate carries the scan's level, every point counted.
+        let profile = SensorProfile::builtin("semantickitti").unwrap();
+        let (points, _) = synthetic_scan(&profile, 0, 1).unwrap();
+        let sensor = crate::rings::estimate(&points).unwrap();
+        let r = IntensityResponse::estimate(&points, &sensor).unwrap();
+        let logs: Vec<f64> = (points.iter().filter(|p| p[3] > 0.0))
+            .map(|p| (p[3] as f64).ln())
+            .collect();
+        let oracle = (logs.iter().sum::<f64>() / logs.len() as f64).exp();
+        assert!(
+            (r.level - oracle).abs() < 1e-9 * oracle,
+            "{} {oracle}",
+            r.level
+        );
+    }
 
     /// The synthetic KITTI-like sensor reads 0 with probability 0.1 whatever the level, on a
     /// 0.01 grid: the estimate reads 0.1 in every bin it can tell, and ratios about 1.

@@ -43,7 +43,8 @@ pub struct BeamHit {
 /// N(0, σ · scan_mean), clamped to the scan's own range (within [0, max]), then put on the
 /// scan's intensity grid when it has one. One value per hit. With the scan's own `response`
 /// (`--sensor-effects scan`), the scaled value is the expectation the sensor's response
-/// draws from (its zeros, its spread) instead of the Gaussian.
+/// draws from (its zeros, its spread) instead of the Gaussian, and the scan's typical level
+/// (`IntensityResponse::level`) stands for its mean.
 pub fn object_intensity(
     material: &Material,
     scan: &ScanIntensity,
@@ -64,7 +65,9 @@ pub fn object_intensity(
         })
         .collect();
     let raw_mean = raw.iter().sum::<f64>() / raw.len().max(1) as f64;
-    let target = scan.mean * rho / rho_mean;
+    // With the scan's response (effects), its typical level stands for the paper's mean.
+    let level = response.map_or(scan.mean, |r| r.level);
+    let target = level * rho / rho_mean;
     let gain = if raw_mean > 0.0 {
         target / raw_mean
     } else {
@@ -144,5 +147,53 @@ mod tests {
         assert!((mean(&b) - 0.3 * 0.25 / 0.4).abs() < 1e-6);
         assert!(a[0] > a[1], "facing {} vs grazing {}", a[0], a[1]);
         assert!(a.iter().all(|&v| (0.0..=0.99).contains(&v)));
+    }
+
+    /// With the scan's response (effects), an object of mean reflectivity reads at the scan's
+    /// typical level, not at its arithmetic mean (here 0.1 against 0.3; a response of no
+    /// zeros and every ratio 1, so the values are the scaled expectations themselves).
+    #[test]
+    fn with_effects_the_objects_mean_is_the_scans_typical_level() {
+        let response = IntensityResponse {
+            level: 0.1,
+            level_edges: Vec::new(),
+            zero_share: vec![[0.0; 11]; 4],
+            returns: vec![[100; 11]; 4],
+            ratios: vec![vec![1.0]; 4],
+            level_ratios: Vec::new(),
+            objects: Vec::new(),
+        };
+        let scan = ScanIntensity {
+            mean: 0.3,
+            min: 0.0,
+            max: 0.99,
+            grid: None,
+        };
+        let material = Material {
+            rho: 0.4,
+            rho_mean: 0.4,
+            noise_fraction: 0.0,
+        };
+        let hits = [
+            BeamHit {
+                direction: [1.0, 0.0, 0.0],
+                range: 10.0,
+                normal: [-1.0, 0.0, 0.0],
+            },
+            BeamHit {
+                direction: [1.0, 0.0, 0.0],
+                range: 10.0,
+                normal: [-0.6, 0.8, 0.0],
+            },
+        ];
+        let v = object_intensity(
+            &material,
+            &scan,
+            &hits,
+            Some(&response),
+            &mut ChaCha8Rng::seed_from_u64(7),
+        );
+        let mean = v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64;
+        assert!((mean - 0.1).abs() < 1e-6, "{v:?}");
     }
 }
