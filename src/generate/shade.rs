@@ -106,13 +106,18 @@ mod tests {
     use super::*;
     use rand::SeedableRng;
 
-    fn shade(rho: f64, beams: &[([f64; 3], f64)], normals: &[[f64; 3]]) -> Vec<f32> {
-        let scan = ScanIntensity {
-            mean: 0.3,
+    /// A continuous scan of intensities 0-0.99 with mean `mean`.
+    fn scan_of_mean(mean: f64) -> ScanIntensity {
+        ScanIntensity {
+            mean,
             min: 0.0,
             max: 0.99,
             grid: None,
-        };
+        }
+    }
+
+    fn shade(rho: f64, beams: &[([f64; 3], f64)], normals: &[[f64; 3]]) -> Vec<f32> {
+        let scan = scan_of_mean(0.3);
         let material = Material {
             rho,
             rho_mean: 0.4,
@@ -163,12 +168,7 @@ mod tests {
             level_ratios: Vec::new(),
             objects: Vec::new(),
         };
-        let scan = ScanIntensity {
-            mean: 0.3,
-            min: 0.0,
-            max: 0.99,
-            grid: None,
-        };
+        let scan = scan_of_mean(0.3);
         let material = Material {
             rho: 0.4,
             rho_mean: 0.4,
