@@ -34,6 +34,12 @@ pub enum Layer<'w> {
 }
 
 impl Layer<'_> {
+    /// Whether the objects' points come from the range image (§4), whose cells take the
+    /// normal of their nearest surface sample, not of the face a beam hits.
+    pub fn is_range_image(&self) -> bool {
+        matches!(self, Layer::RangeImage { .. })
+    }
+
     /// Whether the objects' points lie at a model's azimuths (the range image's even columns)
     /// rather than along the scan's own firings (its native grid's real returns, its firing
     /// slots).

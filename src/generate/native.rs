@@ -666,7 +666,7 @@ impl Bounds {
 
 /// The placed object's frame: a world ray is cast in model coordinates (the mesh's BVH is
 /// built once per model), the world point is the pose applied to the model's, q = R s m + t.
-struct ModelFrame {
+pub(super) struct ModelFrame {
     sin_yaw: f64,
     cos_yaw: f64,
     scale: f64,
@@ -674,7 +674,7 @@ struct ModelFrame {
 }
 
 impl ModelFrame {
-    fn new(pose: &Pose) -> Self {
+    pub(super) fn new(pose: &Pose) -> Self {
         let (s, c) = sin_cos(pose.yaw);
         ModelFrame {
             sin_yaw: s,
@@ -685,7 +685,7 @@ impl ModelFrame {
     }
 
     /// Range (m) and unit world normal of the first hit of the world ray (o, d), d unit.
-    fn cast(
+    pub(super) fn cast(
         &self,
         mesh: &parry3d::shape::TriMesh,
         o: [f64; 3],
