@@ -26,7 +26,7 @@ use super::index::ScanIndex;
 use super::label::{object_labels, ObjectPoints};
 use super::layer::Layer;
 use super::models::{MeshCache, PreparedMesh};
-use super::native::{ModelFrame, NativeLayer};
+use super::native::NativeLayer;
 use super::occlude::ObjectLayer;
 use super::order::{object_slots, ObjectOrder, Slot};
 use super::place::{fit_ground, free_space, Footprint, GroundPlane, Pose};
@@ -509,9 +509,11 @@ fn reproject_and_shade(
                         limits,
                         rng,
                     );
-                    if layer.is_range_image() {
-                        shade_by_the_face_hit(&mut beams, &placement.object.mesh, &placement.pose);
-                    }
+                    layer.shade_by_the_faces_hit(
+                        &mut beams,
+                        &placement.object.mesh,
+                        &placement.pose,
+                    );
                     beams
                 }
                 None => layer.object_beams(k, scan.points, removed),
@@ -533,26 +535,6 @@ fn reproject_and_shade(
             }
         })
         .collect()
-}
-
-/// With effects, each range-image return is shaded by the face its beam hits (the ray from
-/// the sensor through it, cast on the model), where the paper's cell takes the face of its
-/// nearest surface sample: at an edge the nearest sample lies on either face alike, whatever
-/// share of the cell each covers, so cells took a grazing face's normal far more often than
-/// beams meet one (on the 30 real KITTI scans 13.8 % of the range image's object points had
-/// |cos| < 0.2 against 5.6 % in `raycast-moving`; 9.2 % shaded so). Its position stays on the
-/// cell's plane; a beam that misses the model (past its silhouette: 16 % of them there, where
-/// a surface turns away from the sensor) keeps the cell's normal.
-fn shade_by_the_face_hit(beams: &mut ObjectBeams, mesh: &PreparedMesh, pose: &Pose) {
-    let Some(mesh) = mesh.ray_mesh() else {
-        return;
-    };
-    let frame = ModelFrame::new(pose);
-    for hit in beams.hits.iter_mut() {
-        if let Some((_, normal)) = frame.cast(mesh, [0.0; 3], hit.direction) {
-            hit.normal = normal;
-        }
-    }
 }
 
 /// Each object point turned about the sensor's axis by N(0, σ of its ring) degrees
@@ -759,51 +741,6 @@ mod tests {
     use super::*;
     use crate::effects::{RealRun, RealRuns};
     use rand::SeedableRng;
-
-    /// A cube 1 m a side, 10 m ahead: a beam at its front face is shaded by that face, though
-    /// its cell held a side face's normal (as the nearest sample at an edge may be); a beam
-    /// past its silhouette keeps the cell's.
-    #[test]
-    fn range_image_returns_are_shaded_by_the_face_their_beam_hits() {
-        let dir = tempfile::tempdir().unwrap();
-        let off = dir.path().join("cube.off");
-        let corners: String = (0..8)
-            .map(|i| format!("{} {} {}\n", i & 1, (i >> 1) & 1, (i >> 2) & 1))
-            .collect();
-        let faces = "4 0 2 3 1\n4 4 5 7 6\n4 0 1 5 4\n4 2 6 7 3\n4 0 4 6 2\n4 1 3 7 5\n";
-        std::fs::write(&off, format!("OFF\n8 6 0\n{corners}{faces}")).unwrap();
-        let mesh = super::super::models::prepare(&off, dir.path()).unwrap();
-        let pose = Pose {
-            x: 10.0,
-            y: 0.0,
-            z: -1.0,
-            yaw: 0.0,
-            scale: 1.0,
-        };
-        let unit = |p: [f64; 3]| {
-            let l = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
-            p.map(|x| x / l)
-        };
-        let side = [0.0, 1.0, 0.0];
-        let beam = |at: [f64; 3]| super::super::shade::BeamHit {
-            direction: unit(at),
-            range: 9.5,
-            normal: side,
-        };
-        let mut beams = ObjectBeams {
-            xyz: vec![[9.5, 0.1, -0.4], [9.5, 3.0, -0.5]],
-            hits: vec![beam([9.5, 0.1, -0.4]), beam([9.5, 3.0, -0.5])],
-            rings: vec![0, 0],
-            replaces: None,
-        };
-        shade_by_the_face_hit(&mut beams, &mesh, &pose);
-        let n = beams.hits[0].normal;
-        assert!(n[0].abs() > 0.999 && n[1].abs() < 1e-3, "front face: {n:?}");
-        assert_eq!(
-            beams.hits[1].normal, side,
-            "a beam that misses keeps its cell's"
-        );
-    }
 
     fn object(rings: &[u16]) -> ShadedObject {
         ShadedObject {
