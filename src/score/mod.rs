@@ -452,13 +452,8 @@ impl PointPools {
         anomaly_label: u16,
         scores: &[f32],
     ) {
-        let n = bin.len().min(labels.len()).min(scores.len());
-        self.add_blocks(n, |r, keys, tags| {
-            for (i, k) in r.enumerate() {
-                keys[i] = key(scores[k]);
-                tags[i] = tag(labels[k].semantic() == anomaly_label, bin[k]);
-            }
-        });
+        let bin = &bin[..bin.len().min(labels.len())];
+        self.add(bin, |k| labels[k].semantic() == anomaly_label, scores);
     }
 
     /// One scan's points with their labels and scores, each point's bin worked out as it is
