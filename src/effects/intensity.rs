@@ -54,8 +54,8 @@ const NEAREST_OBJECTS: usize = 5;
 /// within 1.5 native steps of the next, at least 2 of them non-zero).
 #[derive(Debug, Clone, PartialEq)]
 pub struct IntensityResponse {
-    /// The scan's typical intensity ([`typical_level`]): what an object of mean reflectivity
-    /// reads at on average, in place of the paper's arithmetic mean (§5b).
+    /// The scan's typical intensity (`effects::intensity::typical_level`): what an object of
+    /// mean reflectivity reads at on average, in place of the paper's arithmetic mean (§5b).
     pub level: f64,
     /// Inner edges between the expected-intensity bins (quantiles of the scan's).
     pub level_edges: Vec<f64>,

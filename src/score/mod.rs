@@ -419,7 +419,7 @@ fn evaluated_bin(range: f32, semantic: u16) -> u8 {
 
 /// The point-level pool of one method: the float32 score key of each evaluated point and its
 /// tag (anomaly or not, range bin), 5 bytes a point, in two buffers that grow into huge pages
-/// ([`HugeVec`]). `score` and the Python `PointMetrics` both pool through it.
+/// (`huge_pages::HugeVec`). `score` and the Python `PointMetrics` both pool through it.
 #[derive(Debug, Clone, Default)]
 pub struct PointPools {
     keys: HugeVec<u32>,
