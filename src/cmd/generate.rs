@@ -33,8 +33,9 @@ pub struct Args {
     /// Sensor effects on the inserted objects: `none` (the paper's, default), `scan`
     /// (estimated per scan from the scan itself: range noise, intensity response and typical
     /// level, ray drop, firing jitter, half steps and how far off the rings' beams its returns
-    /// lie; range-image returns shaded by the face their beam hits; PROTOCOL.md §5b) or `scan-objects` (as `scan`, the intensity response, ray drop and offsets from
-    /// the beams read on the scan's real objects: their zeros, spread and holes).
+    /// lie; range-image returns shaded by the face their beam hits; PROTOCOL.md §5b) or
+    /// `scan-objects` (as `scan`, the intensity response, ray drop and offsets from the beams
+    /// read on the scan's real objects: their zeros, spread and holes).
     #[arg(long, default_value = "none")]
     sensor_effects: lidar_ood::effects::SensorEffects,
     #[command(flatten)]
