@@ -90,6 +90,14 @@ fn no_trivial_rule_finds_the_objects_of_real_kitti_scans_by_value_or_order_but_p
             );
         }
         assert!(chance < 1.0, "{mode}: anomaly share {chance} %");
+        // Each rule's AUROC comes with its interval over resamples of the 12 scans, read the
+        // same way round, around it.
+        for d in report["detectors"].as_array().unwrap() {
+            let i = &d["auroc_interval"];
+            let (low, high, auroc) = (num(i, "low"), num(i, "high"), num(d, "auroc"));
+            assert!(low <= auroc && auroc <= high && low < high, "{mode}: {d}");
+            assert!(low >= 0.0 && high <= 100.0, "{mode}: {d}");
+        }
         // The two detectors: at most 2 % AP (chance is well under 1 %), and no longer
         // near-perfect. (Their AUROC is not yet at the 60: the object intensities'
         // distribution and the objects standing on the lower rings still tell, see README.)
@@ -127,6 +135,7 @@ fn no_trivial_rule_finds_the_objects_of_real_kitti_scans_by_value_or_order_but_p
                 num(rare, "auroc") > 95.0 && num(rare, "ap") > 20.0,
                 "{rare}"
             );
+            assert!(num(&rare["auroc_interval"], "low") > 90.0, "{rare}");
             let last = detector(&planted, "file-position");
             assert!(num(last, "auroc") > 95.0, "{last}");
             let step = detector(&planted, "intensity-step");
@@ -331,6 +340,7 @@ fn audit_base_compares_each_inserted_object_with_the_real_cars_of_its_base_scans
     // The same numbers whatever the thread count.
     let again = audit_json(&out, &["--base", s(&base), "--jobs", "1"]);
     assert_eq!(again["objects"], report["objects"]);
+    assert_eq!(again["detectors"], report["detectors"]);
     // A class the label table does not have is named; a base without the labels is named.
     let err = run_err(&[
         "audit",

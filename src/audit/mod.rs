@@ -14,6 +14,7 @@
 
 pub mod compare;
 pub mod figures;
+pub mod interval;
 pub mod objects;
 
 use std::collections::HashMap;
@@ -300,6 +301,10 @@ pub struct DetectorResult {
     pub direction: i8,
     #[serde(flatten)]
     pub metrics: PointMetrics,
+    /// The AUROC's 95 % interval over resamples of the scans (`interval`); absent for fewer
+    /// than `interval::MIN_BLOCKS` scored scans.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub auroc_interval: Option<interval::AurocInterval>,
 }
 
 /// What `audit` found in a dataset.
@@ -512,6 +517,10 @@ fn audit_one(
         })
         .collect::<Result<_>>()?;
     let scans_scored = per_scan.iter().flatten().count();
+    let scored: Vec<&PointPools> = per_scan.iter().flatten().map(|[plus, _]| plus).collect();
+    let counts = interval::pair_counts(scored.len(), |s| scored[s].points());
+    let plus_interval = interval::auroc_interval(&counts);
+    drop(scored);
     let [mut plus, mut minus] = [PointPools::new(), PointPools::new()];
     for [a, b] in per_scan.into_iter().flatten() {
         plus.append(a);
@@ -527,6 +536,7 @@ fn audit_one(
         rule: d.rule.into(),
         direction: if better_minus { -1 } else { 1 },
         metrics: if better_minus { m } else { p },
+        auroc_interval: plus_interval.map(|i| if better_minus { i.reversed() } else { i }),
     };
     Ok((result, scans_scored, chance_ap))
 }
@@ -549,10 +559,11 @@ impl std::fmt::Display for AuditReport {
         }
         writeln!(
             f,
-            "{:<24} {:>4} {:>7} {:>7} {:>7}{}  rule",
+            "{:<24} {:>4} {:>7} {:>13} {:>7} {:>7}{}  rule",
             "trivial detector",
             "dir",
             "AUROC",
+            "95 % interval",
             "FPR@95",
             "AP",
             if real.is_some() {
@@ -567,15 +578,28 @@ impl std::fmt::Display for AuditReport {
                 .and_then(|r| r.detectors.get(k))
                 .map(|r| format!("  {:>13} / {:>6}", pct(r.metrics.auroc), pct(r.metrics.ap)))
                 .unwrap_or_default();
+            let interval = d
+                .auroc_interval
+                .map_or("-".to_string(), |i| format!("{:.2}-{:.2}", i.low, i.high));
             writeln!(
                 f,
-                "{:<24} {:>4} {:>7} {:>7} {:>7}{reference}  {}",
+                "{:<24} {:>4} {:>7} {:>13} {:>7} {:>7}{reference}  {}",
                 d.name,
                 if d.direction > 0 { "+" } else { "-" },
                 pct(d.metrics.auroc),
+                interval,
                 pct(d.metrics.fpr95),
                 pct(d.metrics.ap),
                 d.rule
+            )?;
+        }
+        if self.detectors.iter().any(|d| d.auroc_interval.is_some()) {
+            writeln!(
+                f,
+                "95 % interval: of the AUROC over {} resamples of the scored scans with \
+                 replacement (up to {} blocks of consecutive scans)",
+                interval::RESAMPLES,
+                interval::MAX_BLOCKS
             )?;
         }
         if let Some(o) = &self.objects {

@@ -81,6 +81,11 @@ pub fn tag(positive: bool, run: u8) -> u8 {
     (u8::from(positive) * POSITIVE as u8) | run
 }
 
+/// Whether a point of this tag is a positive.
+pub fn is_positive(tag: u8) -> bool {
+    u64::from(tag) & POSITIVE != 0
+}
+
 /// AUROC, FPR@95 (first ROC point with TPR > 0.95), its threshold, and AP.
 pub fn point_metrics(pos: &[&[u32]], neg: &[&[u32]]) -> PointMetrics {
     point_metrics_by_run(pos, neg, false).0

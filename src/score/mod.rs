@@ -508,6 +508,13 @@ impl PointPools {
         count_tags(&self.tags.as_slice()[start..], &mut self.per_tag);
     }
 
+    /// Each pooled point's key (`curve::key` of its score) and whether it is a positive, in
+    /// the order they were pooled.
+    pub fn points(&self) -> impl Iterator<Item = (u32, bool)> + '_ {
+        (self.keys.as_slice().iter().copied())
+            .zip(self.tags.as_slice().iter().map(|&t| curve::is_positive(t)))
+    }
+
     /// Move another's points in (a pool is a multiset: the order of appends changes nothing).
     pub fn append(&mut self, other: PointPools) {
         if self.keys.is_empty() {
