@@ -274,6 +274,18 @@ fn audit_base_compares_each_inserted_object_with_the_real_cars_of_its_base_scans
         combined > 0.9,
         "the cues together tell them apart today: {combined}"
     );
+    // Each with its interval over resamples of the 12 scans, around it (to the rounding of
+    // sums of fractional weights).
+    for c in o["cues"].as_array().unwrap().iter().chain([&o["combined"]]) {
+        let i = &c["auroc_interval"];
+        let (low, high, auroc) = (num(i, "low"), num(i, "high"), num(c, "auroc"));
+        let eps = 1e-9;
+        assert!(
+            low <= auroc + eps && auroc <= high + eps && high <= 1.0 + eps,
+            "{c}"
+        );
+    }
+    assert!(num(&zeros["auroc_interval"], "low") > 0.9, "{zeros}");
     // The trivial rules on the base scans, the real objects the positives: counted here from
     // the files (thing points, labelled, 2.5-50 m out, STU's float32 range), every rule's.
     let rules = &o["real_object_rules"];

@@ -13,6 +13,7 @@
 
 use serde::Serialize;
 
+use super::interval::{self, AurocInterval};
 use super::objects::{cues, Cue, ObjectCues};
 
 pub const RANGE_BIN_M: f64 = 10.0;
@@ -31,6 +32,10 @@ pub struct CueComparison {
     pub real_median: Option<f64>,
     /// In [0.5, 1]: how well the cue alone tells an inserted object from a real one.
     pub auroc: Option<f64>,
+    /// Its 95 % interval over resamples of the scans (the same direction; `interval`), absent
+    /// for fewer than `interval::MIN_BLOCKS` scans.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub auroc_interval: Option<AurocInterval>,
     /// "higher" or "lower": which way inserted objects lie.
     pub inserted_are: String,
     /// In [0.5, 1]: how well the distance of the cue from the real objects' median alone tells
@@ -47,32 +52,67 @@ pub struct Combined {
     pub model: String,
     pub folds: usize,
     pub auroc: Option<f64>,
+    /// The out-of-fold scores' AUROC over resamples of the scans (the models as fitted once).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub auroc_interval: Option<AurocInterval>,
 }
 
 /// Each object's weight: 1 for an inserted object in a bin with a real one, the bin's
 /// inserted-over-real count for a real one, 0 otherwise.
 pub fn range_weights(objects: &[ObjectCues]) -> Vec<f64> {
+    drawn_weights(objects, &vec![1.0; objects.len()])
+}
+
+/// [`range_weights`] of a resample in which object i was drawn `times[i]` times (its scan's
+/// draws): the bins' counts are of the draws, and each object weighs its draws times its
+/// weight.
+fn drawn_weights(objects: &[ObjectCues], times: &[f64]) -> Vec<f64> {
     let bin = |o: &ObjectCues| (o.range_m / RANGE_BIN_M).floor().max(0.0) as usize;
     let bins = objects.iter().map(|o| bin(o) + 1).max().unwrap_or(0);
-    let (mut ins, mut real) = (vec![0usize; bins], vec![0usize; bins]);
-    for o in objects {
+    let (mut ins, mut real) = (vec![0.0; bins], vec![0.0; bins]);
+    for (o, &t) in objects.iter().zip(times) {
         if o.inserted {
-            ins[bin(o)] += 1;
+            ins[bin(o)] += t;
         } else {
-            real[bin(o)] += 1;
+            real[bin(o)] += t;
         }
     }
-    objects
-        .iter()
-        .map(|o| {
+    (objects.iter().zip(times))
+        .map(|(o, &t)| {
             let b = bin(o);
             match (o.inserted, real[b]) {
-                (_, 0) => 0.0,
-                (true, _) => 1.0,
-                (false, r) => ins[b] as f64 / r as f64,
+                (_, 0.0) => 0.0,
+                (true, _) => t,
+                (false, r) => t * ins[b] / r,
             }
         })
         .collect()
+}
+
+/// The number of blocks the objects' scans (in key order) form, and each object's block
+/// (`interval::block_of`): an object is drawn as many times as its scan's block is.
+fn scan_blocks(objects: &[ObjectCues]) -> (usize, Vec<usize>) {
+    let mut scans: Vec<&str> = objects.iter().map(|o| o.scan.as_str()).collect();
+    scans.sort_unstable();
+    scans.dedup();
+    let (n, blocks) = (scans.len(), scans.len().min(interval::MAX_BLOCKS));
+    let block = (objects.iter())
+        .map(|o| interval::block_of(scans.binary_search(&o.scan.as_str()).unwrap(), n, blocks))
+        .collect();
+    (blocks, block)
+}
+
+/// The interval of `statistic(weights)`, the objects' range weights of each resample of the
+/// scans.
+fn over_resamples(
+    objects: &[ObjectCues],
+    mut statistic: impl FnMut(&[f64]) -> Option<f64>,
+) -> Option<AurocInterval> {
+    let (blocks, block) = scan_blocks(objects);
+    interval::interval_over_resamples(blocks, |drawn| {
+        let times: Vec<f64> = block.iter().map(|&b| drawn[b]).collect();
+        statistic(&drawn_weights(objects, &times))
+    })
 }
 
 /// Weighted AUROC of `positive` against the rest, ties counting half; None without weight on
@@ -143,7 +183,7 @@ pub fn compare_cues(objects: &[ObjectCues], weights: &[f64]) -> Vec<CueCompariso
                 weighted_median(&mut v)
             };
             let count = |inserted: bool| samples.iter().filter(|s| s.1 == inserted).count();
-            let objects = [count(true), count(false)];
+            let defined = [count(true), count(false)];
             let mut real: Vec<(f64, f64)> = (samples.iter())
                 .filter(|s| !s.1)
                 .map(|s| (s.0, s.2))
@@ -156,20 +196,24 @@ pub fn compare_cues(objects: &[ObjectCues], weights: &[f64]) -> Vec<CueCompariso
                 weighted_auroc(&mut off).map(|a| a.max(1.0 - a))
             });
             let auroc = weighted_auroc(&mut samples);
+            let higher = auroc.unwrap_or(0.5) >= 0.5;
+            let auroc_interval = over_resamples(objects, |w| {
+                let mut drawn: Vec<(f64, bool, f64)> = (objects.iter().zip(w))
+                    .filter(|(_, w)| **w > 0.0)
+                    .filter_map(|(o, &w)| Some((feature(cue, o)?, o.inserted, w)))
+                    .collect();
+                weighted_auroc(&mut drawn).map(|a| if higher { a } else { 1.0 - a })
+            });
             CueComparison {
                 cue: cue.name.into(),
                 what: cue.what.into(),
                 inserted_median: median_of(true),
                 real_median: median_of(false),
                 auroc: auroc.map(|a| a.max(1.0 - a)),
-                inserted_are: if auroc.unwrap_or(0.5) >= 0.5 {
-                    "higher"
-                } else {
-                    "lower"
-                }
-                .into(),
+                auroc_interval,
+                inserted_are: if higher { "higher" } else { "lower" }.into(),
                 spread_auroc,
-                objects,
+                objects: defined,
             }
         })
         .collect()
@@ -274,7 +318,8 @@ pub fn combined(objects: &[ObjectCues], weights: &[f64]) -> Combined {
     let fold_of = |i: usize| scans.binary_search(&objects[i].scan.as_str()).unwrap() % folds.max(1);
     let row =
         |i: usize| -> Vec<Option<f64>> { cues.iter().map(|c| feature(c, &objects[i])).collect() };
-    let mut scored: Vec<(f64, bool, f64)> = Vec::new();
+    // (score, inserted, object index)
+    let mut scored: Vec<(f64, bool, usize)> = Vec::new();
     for f in 0..folds {
         let (train, test): (Vec<usize>, Vec<usize>) = kept.iter().partition(|&&i| fold_of(i) != f);
         let both = [true, false]
@@ -289,16 +334,24 @@ pub fn combined(objects: &[ObjectCues], weights: &[f64]) -> Combined {
         let model = Logistic::fit(&x, &y, &w);
         scored.extend(
             test.iter()
-                .map(|&i| (model.score(&row(i)), objects[i].inserted, weights[i])),
+                .map(|&i| (model.score(&row(i)), objects[i].inserted, i)),
         );
     }
+    let auroc_with = |w: &[f64]| {
+        let mut s: Vec<(f64, bool, f64)> = (scored.iter())
+            .map(|&(v, inserted, i)| (v, inserted, w[i]))
+            .filter(|s| s.2 > 0.0)
+            .collect();
+        weighted_auroc(&mut s)
+    };
     Combined {
         model: format!(
             "logistic regression on the {} standardised cues (L2 {L2}), {folds}-fold by scan",
             cues.len()
         ),
         folds,
-        auroc: weighted_auroc(&mut scored),
+        auroc: auroc_with(weights),
+        auroc_interval: over_resamples(objects, auroc_with),
     }
 }
 
@@ -335,6 +388,45 @@ mod tests {
             weighted_median(&mut [(3.0, 1.0), (1.0, 1.0), (2.0, 1.0)]),
             Some(2.0)
         );
+    }
+
+    #[test]
+    fn a_scan_drawn_twice_weighs_as_its_objects_written_twice() {
+        let objs: Vec<ObjectCues> = (0..24)
+            .map(|k| {
+                let scan = format!("{:02}", k % 12);
+                object(
+                    &scan,
+                    k % 3 == 0,
+                    4.0 + k as f64,
+                    1.0 + (k * 5 % 7) as f64,
+                    0.0,
+                )
+            })
+            .collect();
+        // Scans 00-05 drawn twice, 06-11 not at all, against scans 00-05 with their objects
+        // written twice.
+        let times: Vec<f64> = (0..24)
+            .map(|k| if k % 12 < 6 { 2.0 } else { 0.0 })
+            .collect();
+        let twice: Vec<ObjectCues> = (objs.iter().zip(&times))
+            .flat_map(|(o, &t)| std::iter::repeat_n(o.clone(), t as usize))
+            .collect();
+        let noise = |o: &[ObjectCues], w: &[f64]| {
+            let mut s: Vec<(f64, bool, f64)> = (o.iter().zip(w))
+                .map(|(o, &w)| (o.surface_noise_mm.unwrap(), o.inserted, w))
+                .collect();
+            weighted_auroc(&mut s)
+        };
+        let drawn = noise(&objs, &drawn_weights(&objs, &times)).unwrap();
+        let written = noise(&twice, &range_weights(&twice)).unwrap();
+        assert!((drawn - written).abs() < 1e-12, "{drawn} {written}");
+        assert_eq!(drawn_weights(&objs, &[1.0; 24]), range_weights(&objs));
+        // Twelve scans in twelve blocks; each object drawn with its scan.
+        let (blocks, block) = scan_blocks(&objs);
+        assert_eq!(blocks, 12);
+        assert_eq!(block[0], block[12]);
+        assert_ne!(block[0], block[1]);
     }
 
     #[test]
@@ -401,12 +493,19 @@ mod tests {
         let cmp = compare_cues(&objs, &w);
         let get = |n: &str| cmp.iter().find(|c| c.cue == n).unwrap();
         assert_eq!(get("zero-share").auroc, Some(1.0));
+        // Separated in every resample of the ten scans; at chance in every one.
+        let i = get("zero-share").auroc_interval.unwrap();
+        assert_eq!((i.low, i.high), (1.0, 1.0));
+        let i = get("surface-noise").auroc_interval.unwrap();
+        assert_eq!((i.low, i.high), (0.5, 0.5));
         assert_eq!(get("zero-share").inserted_are, "lower");
         assert_eq!(get("surface-noise").auroc, Some(0.5));
         assert_eq!(get("zero-share").objects, [40, 40]);
         let c = combined(&objs, &w);
         assert_eq!(c.folds, 5);
         assert!(c.auroc.unwrap() > 0.95, "{c:?}");
+        let i = c.auroc_interval.unwrap();
+        assert!(i.low > 0.9 && i.low <= c.auroc.unwrap() && c.auroc.unwrap() <= i.high);
         // Without the telling cue, nothing to learn.
         for o in &mut objs {
             o.zero_share = Some(0.1);

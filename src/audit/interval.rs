@@ -55,7 +55,7 @@ pub struct PairCounts {
 }
 
 /// The block of scan `s` of `n` in `blocks` runs of consecutive scans.
-fn block_of(s: usize, n: usize, blocks: usize) -> usize {
+pub fn block_of(s: usize, n: usize, blocks: usize) -> usize {
     s * blocks / n
 }
 
@@ -145,7 +145,8 @@ impl PairCounts {
     }
 }
 
-/// A rule's AUROC interval over resamples of its scans, in percent as the AUROC is reported.
+/// An AUROC's interval over resamples of its scans, in the AUROC's own unit (percent for a
+/// rule, as `score` reports it; 0–1 for an object cue).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct AurocInterval {
     pub low: f64,
@@ -156,9 +157,14 @@ impl AurocInterval {
     /// The interval of the rule read the other way round (scores negated: each pair's win is
     /// the other's loss, ties stay).
     pub fn reversed(self) -> Self {
+        self.reversed_in(100.0)
+    }
+
+    /// [`AurocInterval::reversed`] on a scale whose whole is `one` (1 for a cue's AUROC).
+    pub fn reversed_in(self, one: f64) -> Self {
         AurocInterval {
-            low: 100.0 - self.high,
-            high: 100.0 - self.low,
+            low: one - self.high,
+            high: one - self.low,
         }
     }
 }
@@ -167,26 +173,43 @@ impl AurocInterval {
 /// (percentiles interpolated between neighbouring resamples, as NumPy's default); `None` for
 /// fewer than `MIN_BLOCKS` blocks.
 pub fn auroc_interval(counts: &PairCounts) -> Option<AurocInterval> {
-    let b = counts.blocks;
-    if b < MIN_BLOCKS {
+    // Every block of a scored scan holds positives and negatives, so every draw has both.
+    let i = interval_over_resamples(counts.blocks, |w| counts.auroc(w))?;
+    Some(AurocInterval {
+        low: 100.0 * i.low,
+        high: 100.0 * i.high,
+    })
+}
+
+/// The `COVERAGE` interval of `statistic(weights)` over `RESAMPLES` draws of `blocks` blocks
+/// with replacement (`weights[g]`: how many times block g was drawn; a draw whose statistic is
+/// `None` is left out); `None` for fewer than `MIN_BLOCKS` blocks or no defined draw. The draws
+/// are the same for every caller with as many blocks.
+pub fn interval_over_resamples(
+    blocks: usize,
+    mut statistic: impl FnMut(&[f64]) -> Option<f64>,
+) -> Option<AurocInterval> {
+    if blocks < MIN_BLOCKS {
         return None;
     }
     let mut rng = ChaCha8Rng::seed_from_u64(SEED);
-    let mut weights = vec![0.0; b];
+    let mut weights = vec![0.0; blocks];
     let mut values = Vec::with_capacity(RESAMPLES);
     for _ in 0..RESAMPLES {
         weights.iter_mut().for_each(|w| *w = 0.0);
-        for _ in 0..b {
-            weights[rng.random_range(0..b)] += 1.0;
+        for _ in 0..blocks {
+            weights[rng.random_range(0..blocks)] += 1.0;
         }
-        // Every block of a scored scan holds positives and negatives, so every draw has both.
-        values.extend(counts.auroc(&weights));
+        values.extend(statistic(&weights));
+    }
+    if values.is_empty() {
+        return None;
     }
     values.sort_by(f64::total_cmp);
     let tail = (1.0 - COVERAGE) / 2.0;
     Some(AurocInterval {
-        low: 100.0 * percentile(&values, tail),
-        high: 100.0 * percentile(&values, 1.0 - tail),
+        low: percentile(&values, tail),
+        high: percentile(&values, 1.0 - tail),
     })
 }
 

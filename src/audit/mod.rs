@@ -625,18 +625,22 @@ impl std::fmt::Display for ObjectAudit {
         )?;
         writeln!(
             f,
-            "{:<16} {:>10} {:>10} {:>7} {:>8} {:>7}  cue",
-            "sensor cue", "inserted", "real", "AUROC", "inserted", "spread"
+            "{:<16} {:>10} {:>10} {:>7} {:>13} {:>8} {:>7}  cue",
+            "sensor cue", "inserted", "real", "AUROC", "95 % interval", "inserted", "spread"
         )?;
         let num = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.4}"));
+        let span = |i: Option<interval::AurocInterval>| {
+            i.map_or("-".to_string(), |i| format!("{:.2}-{:.2}", i.low, i.high))
+        };
         for c in &self.cues {
             writeln!(
                 f,
-                "{:<16} {:>10} {:>10} {:>7} {:>8} {:>7}  {}",
+                "{:<16} {:>10} {:>10} {:>7} {:>13} {:>8} {:>7}  {}",
                 c.cue,
                 num(c.inserted_median),
                 num(c.real_median),
                 c.auroc.map_or("-".to_string(), |a| format!("{a:.2}")),
+                span(c.auroc_interval),
                 c.inserted_are,
                 c.spread_auroc
                     .map_or("-".to_string(), |a| format!("{a:.2}")),
@@ -650,10 +654,12 @@ impl std::fmt::Display for ObjectAudit {
         )?;
         writeln!(
             f,
-            "combined: AUROC {} ({})",
+            "combined: AUROC {}, 95 % interval {} ({}; the interval resamples the scans of its \
+             out-of-fold scores)",
             self.combined
                 .auroc
                 .map_or("-".to_string(), |a| format!("{a:.2}")),
+            span(self.combined.auroc_interval),
             self.combined.model
         )
     }
