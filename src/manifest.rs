@@ -150,6 +150,11 @@ pub struct ManifestFile {
     pub class_table: Option<String>,
     #[serde(default)]
     pub reflectivity: Option<String>,
+    /// Only these classes of the class table are drawn (a copy of ModelNet40 holding some of
+    /// them, or classes held out); ρ̄ stays the whole table's, so an object is shaded as the
+    /// full benchmark shades it (§5).
+    #[serde(default)]
+    pub draw_classes: Option<Vec<String>>,
     pub base: Base,
     pub sensor: Sensor,
     pub sampling: Sampling,
@@ -418,7 +423,11 @@ impl Manifest {
         let labels: LabelTable = toml::from_str(label_text).map_err(|e| {
             Error::invalid(origin, format!("label table {}: {e}", file.label_table))
         })?;
-        let classes = ClassTable::parse(class_text, refl_text, origin)?;
+        let mut classes = ClassTable::parse(class_text, refl_text, origin)?;
+        if let Some(names) = &file.draw_classes {
+            classes = (classes.subset(names))
+                .map_err(|why| Error::invalid(origin, format!("draw_classes: {why}")))?;
+        }
         let mut h = Sha256::new();
         for t in [text, label_text, class_text, refl_text] {
             h.update((t.len() as u64).to_le_bytes());
@@ -547,6 +556,40 @@ mod tests {
         assert_eq!(p.file.sensor.beams, 40);
         assert_eq!(k.classes.classes.len(), 29);
         assert!((k.classes.rho_mean - 0.4).abs() < 0.05);
+    }
+
+    #[test]
+    fn drawn_classes_keep_the_whole_tables_mean_rho() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("seven.toml");
+        let with = |line: &str| {
+            let text = builtin("semantickitti-ood.toml")
+                .unwrap()
+                .replace("\n[base]", &format!("\n{line}\n\n[base]"));
+            std::fs::write(&path, text).unwrap();
+            Manifest::load(path.to_str().unwrap())
+        };
+        let m = with(r#"draw_classes = ["bathtub", "chair", "toilet"]"#).unwrap();
+        let names: Vec<&str> = m.classes.classes.iter().map(|c| c.name.as_str()).collect();
+        assert_eq!(names, ["bathtub", "chair", "toilet"]);
+        // The 29 classes' mean (§5), not the three's (0.60, 0.35, 0.60).
+        let all = ClassTable::builtin();
+        assert_eq!(m.classes.rho_mean, all.rho_mean);
+        assert!((all.rho_mean - 0.4121).abs() < 1e-4, "{}", all.rho_mean);
+        for bad in [
+            r#"draw_classes = ["bathtub", "car"]"#,
+            r#"draw_classes = []"#,
+        ] {
+            let e = with(bad).unwrap_err().to_string();
+            assert!(
+                e.contains("seven.toml") && e.contains("draw_classes"),
+                "{e}"
+            );
+        }
+        assert!(with(r#"draw_classes = ["car"]"#)
+            .unwrap_err()
+            .to_string()
+            .contains("excluded"));
     }
 
     #[test]

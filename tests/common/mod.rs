@@ -90,13 +90,15 @@ pub fn generate_cmd<'a>(
     ]
 }
 
-/// A manifest limited to the 7 classes the real ModelNet sample covers, every scan anomalous,
-/// written beside its tables in `dir`.
+/// A manifest drawing only the 7 classes the real ModelNet sample covers (`fraction` of the
+/// scans anomalous), written in `dir`.
 pub fn real_class_manifest(dir: &Path, fraction: f64) -> PathBuf {
     real_class_manifest_for(dir, "semantickitti-ood", fraction)
 }
 
-/// [`real_class_manifest`] for any built-in manifest.
+/// [`real_class_manifest`] for any built-in manifest: its class and reflectivity tables whole,
+/// the classes drawn only those of the real ModelNet sample (`draw_classes`), so ρ̄ is the 29
+/// classes' as on a full ModelNet40 (§5).
 pub fn real_class_manifest_for(dir: &Path, builtin: &str, fraction: f64) -> PathBuf {
     let keep = [
         "bathtub",
@@ -107,37 +109,12 @@ pub fn real_class_manifest_for(dir: &Path, builtin: &str, fraction: f64) -> Path
         "lamp",
         "toilet",
     ];
-    let classes = lidar_ood::manifest::builtin("modelnet40-classes.toml").unwrap();
-    let mut out = String::new();
-    for (k, block) in classes.split("[[class]]").enumerate() {
-        if k == 0
-            || keep
-                .iter()
-                .any(|c| block.contains(&format!("name = \"{c}\"")))
-        {
-            if k > 0 {
-                out += "[[class]]";
-            }
-            out += block;
-        }
-    }
-    std::fs::write(dir.join("classes7.toml"), out).unwrap();
-    let refl = lidar_ood::manifest::builtin("reflectivity.toml").unwrap();
-    let (head, rho) = refl.split_once("[rho]").unwrap();
-    let rho: Vec<&str> = rho
-        .lines()
-        .filter(|l| keep.iter().any(|c| l.starts_with(&format!("{c} "))))
-        .collect();
-    std::fs::write(
-        dir.join("refl7.toml"),
-        format!("{head}[rho]\n{}\n", rho.join("\n")),
-    )
-    .unwrap();
+    let drawn: Vec<String> = keep.iter().map(|c| format!("\"{c}\"")).collect();
     let m = lidar_ood::manifest::builtin(&format!("{builtin}.toml"))
         .unwrap()
         .replace(
             "\n[base]",
-            "\nclass_table = \"classes7.toml\"\nreflectivity = \"refl7.toml\"\n\n[base]",
+            &format!("\ndraw_classes = [{}]\n\n[base]", drawn.join(", ")),
         )
         .replace(
             "anomalous_fraction = 0.4",
