@@ -1,7 +1,8 @@
 //! How far a rule's AUROC moves over other draws of scans like these: a bootstrap over the
 //! dataset's scans. On 30 scans the objects are a few dozen, and a rule's AUROC moves by
-//! points from one draw of them to the next (three seeds of one run put intensity-rarity at
-//! 60.2, 61.4 and 60.2), so a bar such as "AUROC ≤ 60" is read against its interval.
+//! points from one draw of them to the next (three seeds of one run on the 30 real KITTI scans
+//! put intensity-rarity at 60.2, 62.7 and 62.2), so a bar such as "AUROC ≤ 60" is read
+//! against its interval.
 //!
 //! The AUROC of pooled points is a sum over pairs (a positive, a negative) of
 //! 1 / ½ / 0 as the positive ranks above / level with / below the negative, divided by the
