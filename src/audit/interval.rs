@@ -1,7 +1,7 @@
 //! How far a rule's AUROC moves over other draws of scans like these: a bootstrap over the
 //! dataset's scans. On 30 scans the objects are a few dozen, and a rule's AUROC moves by
 //! points from one draw of them to the next (three seeds of one run on the 30 real KITTI scans
-//! put intensity-rarity at 60.2, 62.7 and 62.2), so a bar such as "AUROC ≤ 60" is read
+//! put intensity-rarity at 62.7, 60.2 and 62.2), so a bar such as "AUROC ≤ 60" is read
 //! against its interval.
 //!
 //! The AUROC of pooled points is a sum over pairs (a positive, a negative) of
