@@ -154,6 +154,13 @@ pub struct AurocInterval {
     pub high: f64,
 }
 
+/// `low-high`, to the hundredth (as the tables print it).
+impl std::fmt::Display for AurocInterval {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:.2}-{:.2}", self.low, self.high)
+    }
+}
+
 impl AurocInterval {
     /// The interval of the rule read the other way round (scores negated: each pair's win is
     /// the other's loss, ties stay).
@@ -325,5 +332,10 @@ mod tests {
         assert!((percentile(&v, 0.5) - 3.0).abs() < 1e-12);
         assert!((percentile(&v, 0.975) - 7.7).abs() < 1e-12);
         assert_eq!(percentile(&[5.0], 0.975), 5.0);
+        let i = AurocInterval {
+            low: 57.0018,
+            high: 65.2735,
+        };
+        assert_eq!(i.to_string(), "57.00-65.27");
     }
 }

@@ -578,9 +578,7 @@ impl std::fmt::Display for AuditReport {
                 .and_then(|r| r.detectors.get(k))
                 .map(|r| format!("  {:>13} / {:>6}", pct(r.metrics.auroc), pct(r.metrics.ap)))
                 .unwrap_or_default();
-            let interval = d
-                .auroc_interval
-                .map_or("-".to_string(), |i| format!("{:.2}-{:.2}", i.low, i.high));
+            let interval = d.auroc_interval.map_or("-".to_string(), |i| i.to_string());
             writeln!(
                 f,
                 "{:<24} {:>4} {:>7} {:>13} {:>7} {:>7}{reference}  {}",
@@ -629,9 +627,8 @@ impl std::fmt::Display for ObjectAudit {
             "sensor cue", "inserted", "real", "AUROC", "95 % interval", "inserted", "spread"
         )?;
         let num = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.4}"));
-        let span = |i: Option<interval::AurocInterval>| {
-            i.map_or("-".to_string(), |i| format!("{:.2}-{:.2}", i.low, i.high))
-        };
+        let span =
+            |i: Option<interval::AurocInterval>| i.map_or("-".to_string(), |i| i.to_string());
         for c in &self.cues {
             writeln!(
                 f,
