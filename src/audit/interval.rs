@@ -29,24 +29,9 @@ const SEED: u64 = 0x5ca7_b007;
 /// The interval's coverage (a 95 % interval: the 2.5th and 97.5th percentiles).
 pub const COVERAGE: f64 = 0.95;
 
-/// One scan's evaluated points as order keys (`score::curve::key`: a smaller key is a higher
-/// score), positives and negatives apart (the tests' input; `audit` reads its pools).
-#[derive(Debug, Clone, Default)]
-pub struct ScanKeys {
-    pub positives: Vec<u32>,
-    pub negatives: Vec<u32>,
-}
-
-impl ScanKeys {
-    pub fn points(&self) -> impl Iterator<Item = (u32, bool)> + '_ {
-        (self.positives.iter().map(|&k| (k, true)))
-            .chain(self.negatives.iter().map(|&k| (k, false)))
-    }
-}
-
 /// Pairs between blocks of scans: for blocks g and h, twice the number of (positive of g,
 /// negative of h) pairs with the positive ranked above plus the number tied (so integers).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct PairCounts {
     pub blocks: usize,
     /// Row g, column h: `twice_wins[g * blocks + h]`.
@@ -75,7 +60,7 @@ where
         })
         .collect();
     positives.sort_unstable();
-    let (mut pos, mut neg) = (vec![0u64; blocks], vec![0u64; blocks]);
+    let mut pos = vec![0u64; blocks];
     for &(_, g) in &positives {
         pos[g] += 1;
     }
@@ -109,8 +94,7 @@ where
         })
         .collect();
     let mut twice_wins = vec![0u64; blocks * blocks];
-    for (h, (column, count)) in columns.iter().enumerate() {
-        neg[h] = *count;
+    for (h, (column, _)) in columns.iter().enumerate() {
         for (g, &c) in column.iter().enumerate() {
             twice_wins[g * blocks + h] = c;
         }
@@ -119,7 +103,7 @@ where
         blocks,
         twice_wins,
         positives: pos,
-        negatives: neg,
+        negatives: columns.iter().map(|&(_, n)| n).collect(),
     }
 }
 
@@ -162,17 +146,12 @@ impl std::fmt::Display for AurocInterval {
 }
 
 impl AurocInterval {
-    /// The interval of the rule read the other way round (scores negated: each pair's win is
-    /// the other's loss, ties stay).
+    /// The interval (in percent) of the rule read the other way round (scores negated: each
+    /// pair's win is the other's loss, ties stay).
     pub fn reversed(self) -> Self {
-        self.reversed_in(100.0)
-    }
-
-    /// [`AurocInterval::reversed`] on a scale whose whole is `one` (1 for a cue's AUROC).
-    pub fn reversed_in(self, one: f64) -> Self {
         AurocInterval {
-            low: one - self.high,
-            high: one - self.low,
+            low: 100.0 - self.high,
+            high: 100.0 - self.low,
         }
     }
 }
@@ -234,6 +213,21 @@ fn percentile(v: &[f64], q: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// One scan's evaluated points as order keys (`score::curve::key`: a smaller key is a
+    /// higher score), positives and negatives apart.
+    #[derive(Debug, Clone, Default)]
+    struct ScanKeys {
+        positives: Vec<u32>,
+        negatives: Vec<u32>,
+    }
+
+    impl ScanKeys {
+        fn points(&self) -> impl Iterator<Item = (u32, bool)> + '_ {
+            (self.positives.iter().map(|&k| (k, true)))
+                .chain(self.negatives.iter().map(|&k| (k, false)))
+        }
+    }
 
     /// The AUROC of pooled keys counted pair by pair (smaller key ranks higher).
     fn brute_auroc(scans: &[(&ScanKeys, f64)]) -> f64 {
