@@ -53,6 +53,93 @@ fn plant_shortcuts(dataset: &Path) {
     }
 }
 
+/// Put the intensity of every point of `class`'s objects off the 0.01 grid, the other objects
+/// left as they are.
+fn plant_off_grid(dataset: &Path, class: &str) {
+    for line in lidar_ood::dataset::read_insertions(dataset).unwrap() {
+        let planted: Vec<u16> = (line.objects.iter())
+            .filter(|o| o.class == class)
+            .map(|o| o.instance)
+            .collect();
+        if planted.is_empty() {
+            continue;
+        }
+        let (seq, id) = line.sequence_and_id();
+        let dir = dataset.join("sequences").join(seq);
+        let bin = dir.join(format!("velodyne/{id}.bin"));
+        let label = dir.join(format!("labels/{id}.label"));
+        let (mut points, labels) = read_labeled_scan(&bin, &label).unwrap();
+        for (q, m) in points.iter_mut().zip(&labels) {
+            if m.semantic() == 2 && planted.contains(&m.instance()) {
+                q[3] += 0.001_234_5;
+            }
+        }
+        write_scan(&bin, &points).unwrap();
+    }
+}
+
+/// Each rule's AUROC by inserted class: the classes' points are the rule's positives, and
+/// their AUROCs, weighted by points, are the rule's. The classes with their objects and points.
+fn check_by_class(report: &Value) -> Vec<(String, (u64, u64))> {
+    let mut classes = Vec::new();
+    for d in report["detectors"].as_array().unwrap() {
+        let rows = d["by_class"].as_array().unwrap_or_else(|| panic!("{d}"));
+        let points: u64 = rows.iter().map(|r| r["points"].as_u64().unwrap()).sum();
+        assert_eq!(points, d["positives"].as_u64().unwrap(), "{d}");
+        let weighted: f64 = (rows.iter())
+            .map(|r| num(r, "auroc") * r["points"].as_u64().unwrap() as f64)
+            .sum();
+        let mean = weighted / points as f64;
+        assert!((mean - num(d, "auroc")).abs() < 1e-6, "{mean} against {d}");
+        for r in rows {
+            assert!(r["objects"].as_u64().unwrap() >= 1, "{r}");
+            assert_ne!(r["class"], "(unlisted)", "every object is listed: {r}");
+        }
+        let count = |r: &Value, key: &str| r[key].as_u64().unwrap();
+        classes = (rows.iter())
+            .map(|r| {
+                let class = r["class"].as_str().unwrap().to_string();
+                (class, (count(r, "objects"), count(r, "points")))
+            })
+            .collect();
+    }
+    classes
+}
+
+/// Each class's objects with an evaluated point and their evaluated points, counted from the
+/// files: points 2.5-50 m out (float32 range, as the STU script computes it), in scans of 5 or
+/// more such anomaly points.
+fn evaluated_by_class(dataset: &Path) -> std::collections::BTreeMap<String, (u64, u64)> {
+    let mut by_class = std::collections::BTreeMap::new();
+    for line in lidar_ood::dataset::read_insertions(dataset).unwrap() {
+        let (seq, id) = line.sequence_and_id();
+        let (points, labels) = labelled_scan(dataset, seq, id);
+        let evaluated: Vec<u16> = (points.iter().zip(&labels))
+            .filter(|(q, m)| {
+                let r = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt();
+                m.semantic() == 2 && (2.5..=50.0).contains(&r)
+            })
+            .map(|(_, m)| m.instance())
+            .collect();
+        if evaluated.len() < 5 {
+            continue;
+        }
+        for o in &line.objects {
+            let n = evaluated.iter().filter(|&&i| i == o.instance).count() as u64;
+            if n > 0 {
+                let e = by_class.entry(o.class.clone()).or_insert((0, 0));
+                *e = (e.0 + 1, e.1 + n);
+            }
+        }
+    }
+    by_class
+}
+
+fn class_auroc(d: &Value, class: &str) -> f64 {
+    let rows = d["by_class"].as_array().unwrap();
+    num(rows.iter().find(|r| r["class"] == class).unwrap(), "auroc")
+}
+
 #[test]
 fn no_trivial_rule_finds_the_objects_of_real_kitti_scans_by_value_or_order_but_planted_ones_do() {
     let Some(real) = real_data() else { return };
@@ -127,6 +214,25 @@ fn no_trivial_rule_finds_the_objects_of_real_kitti_scans_by_value_or_order_but_p
             }
         }
         if mode == "raycast" {
+            // Class by class: an artifact planted on one class is found in that class alone.
+            let classes = check_by_class(&report);
+            let counted: Vec<_> = evaluated_by_class(&out).into_iter().collect();
+            assert_eq!(classes, counted);
+            let (planted_class, _) = (classes.iter())
+                .max_by_key(|(_, (_, p))| *p)
+                .unwrap()
+                .clone();
+            plant_off_grid(&out, &planted_class);
+            let one = audit_json(&out, &[]);
+            check_by_class(&one);
+            for name in ["intensity-rarity", "intensity-step"] {
+                let (before, after) = (detector(&report, name), detector(&one, name));
+                assert!(class_auroc(after, &planted_class) > 95.0, "{after}");
+                for (class, _) in classes.iter().filter(|(c, _)| *c != planted_class) {
+                    let (b, a) = (class_auroc(before, class), class_auroc(after, class));
+                    assert!((a - b).abs() < 2.0, "{name}, {class}: {b} to {a}");
+                }
+            }
             // The shortcuts planted back are found at once.
             plant_shortcuts(&out);
             let planted = audit_json(&out, &[]);

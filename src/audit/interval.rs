@@ -31,6 +31,8 @@ pub const COVERAGE: f64 = 0.95;
 
 /// Pairs between blocks of scans: for blocks g and h, twice the number of (positive of g,
 /// negative of h) pairs with the positive ranked above plus the number tied (so integers).
+/// The positives also fall in groups (an inserted object's class): each group's pairs with
+/// every negative are counted the same way.
 #[derive(Debug, Clone)]
 pub struct PairCounts {
     pub blocks: usize,
@@ -38,6 +40,9 @@ pub struct PairCounts {
     pub twice_wins: Vec<u64>,
     pub positives: Vec<u64>,
     pub negatives: Vec<u64>,
+    /// Per group: twice its positives' wins against every negative, plus the ties.
+    pub group_twice_wins: Vec<u64>,
+    pub group_positives: Vec<u64>,
 }
 
 /// The block of scan `s` of `n` in `blocks` runs of consecutive scans.
@@ -45,41 +50,43 @@ pub fn block_of(s: usize, n: usize, blocks: usize) -> usize {
     s * blocks / n
 }
 
-/// The pair counts of `n` scans (in dataset order), scan s's points (order key, positive)
-/// given by `points(s)`, grouped in `min(n, MAX_BLOCKS)` blocks. One block's negatives are
-/// held at a time (a worker's), not the dataset's.
-pub fn pair_counts<I>(n: usize, points: impl Fn(usize) -> I + Sync) -> PairCounts
+/// The pair counts of `n` scans (in dataset order), scan s's points given by `points(s)` as
+/// (order key, `Some(group)` for a positive of that group of `groups`, `None` for a
+/// negative), the scans in `min(n, MAX_BLOCKS)` blocks. One block's negatives are held at a
+/// time (a worker's), not the dataset's.
+pub fn pair_counts<I>(n: usize, groups: usize, points: impl Fn(usize) -> I + Sync) -> PairCounts
 where
-    I: Iterator<Item = (u32, bool)>,
+    I: Iterator<Item = (u32, Option<usize>)>,
 {
     let blocks = n.min(MAX_BLOCKS);
-    // Every positive with its block, by key.
-    let mut positives: Vec<(u32, usize)> = (0..n)
+    // Every positive with its block and group, by key.
+    let mut positives: Vec<(u32, usize, usize)> = (0..n)
         .flat_map(|s| {
-            (points(s).filter(|&(_, p)| p)).map(move |(k, _)| (k, block_of(s, n, blocks)))
+            (points(s)).filter_map(move |(k, g)| g.map(|g| (k, block_of(s, n, blocks), g)))
         })
         .collect();
     positives.sort_unstable();
-    let mut pos = vec![0u64; blocks];
-    for &(_, g) in &positives {
-        pos[g] += 1;
+    let (mut pos, mut group_pos) = (vec![0u64; blocks], vec![0u64; groups]);
+    for &(_, b, g) in &positives {
+        pos[b] += 1;
+        group_pos[g] += 1;
     }
     // One column a block: its negatives sorted, walked beside the positives.
-    let columns: Vec<(Vec<u64>, u64)> = (0..blocks)
+    let columns: Vec<(Vec<u64>, Vec<u64>, u64)> = (0..blocks)
         .into_par_iter()
         .map(|h| {
             let mut negatives: Vec<u32> = (0..n)
                 .filter(|&s| block_of(s, n, blocks) == h)
-                .flat_map(|s| points(s).filter(|&(_, p)| !p).map(|(k, _)| k))
+                .flat_map(|s| points(s).filter(|&(_, g)| g.is_none()).map(|(k, _)| k))
                 .collect();
             negatives.sort_unstable();
-            let mut column = vec![0u64; blocks];
+            let (mut column, mut by_group) = (vec![0u64; blocks], vec![0u64; groups]);
             // Negatives with a key below the positive's (scored higher: the positive loses)
             // and up to it (level with it). Both only move forward: positives of one key
             // share a run of level negatives, which is walked once (a rule of two values
             // ties millions).
             let (mut below, mut upto) = (0usize, 0usize);
-            for &(key, g) in &positives {
+            for &(key, b, g) in &positives {
                 while below < negatives.len() && negatives[below] < key {
                     below += 1;
                 }
@@ -88,26 +95,40 @@ where
                     upto += 1;
                 }
                 let (wins, ties) = (negatives.len() - upto, upto - below);
-                column[g] += 2 * wins as u64 + ties as u64;
+                let twice = 2 * wins as u64 + ties as u64;
+                column[b] += twice;
+                by_group[g] += twice;
             }
-            (column, negatives.len() as u64)
+            (column, by_group, negatives.len() as u64)
         })
         .collect();
     let mut twice_wins = vec![0u64; blocks * blocks];
-    for (h, (column, _)) in columns.iter().enumerate() {
+    let mut group_twice_wins = vec![0u64; groups];
+    for (h, (column, by_group, _)) in columns.iter().enumerate() {
         for (g, &c) in column.iter().enumerate() {
             twice_wins[g * blocks + h] = c;
+        }
+        for (total, &c) in group_twice_wins.iter_mut().zip(by_group) {
+            *total += c;
         }
     }
     PairCounts {
         blocks,
         twice_wins,
         positives: pos,
-        negatives: columns.iter().map(|&(_, n)| n).collect(),
+        negatives: columns.iter().map(|&(_, _, n)| n).collect(),
+        group_twice_wins,
+        group_positives: group_pos,
     }
 }
 
 impl PairCounts {
+    /// The AUROC (0–1) of group g's positives against every negative; `None` without either.
+    pub fn group_auroc(&self, g: usize) -> Option<f64> {
+        let (p, n) = (self.group_positives[g], self.negatives.iter().sum::<u64>());
+        (p > 0 && n > 0).then(|| self.group_twice_wins[g] as f64 / (2.0 * p as f64 * n as f64))
+    }
+
     /// The AUROC (0–1) of the points of block g taken `weights[g]` times; `None` without a
     /// positive or a negative.
     pub fn auroc(&self, weights: &[f64]) -> Option<f64> {
@@ -223,9 +244,10 @@ mod tests {
     }
 
     impl ScanKeys {
-        fn points(&self) -> impl Iterator<Item = (u32, bool)> + '_ {
-            (self.positives.iter().map(|&k| (k, true)))
-                .chain(self.negatives.iter().map(|&k| (k, false)))
+        /// Positives in groups by their key's remainder by 3.
+        fn points(&self) -> impl Iterator<Item = (u32, Option<usize>)> + '_ {
+            (self.positives.iter().map(|&k| (k, Some(k as usize % 3))))
+                .chain(self.negatives.iter().map(|&k| (k, None)))
         }
     }
 
@@ -251,7 +273,7 @@ mod tests {
     }
 
     fn counts(s: &[ScanKeys]) -> PairCounts {
-        pair_counts(s.len(), |i| s[i].points())
+        pair_counts(s.len(), 3, |i| s[i].points())
     }
 
     fn scans(n: usize, seed: u64) -> Vec<ScanKeys> {
@@ -289,6 +311,43 @@ mod tests {
                 (c.auroc(&w).unwrap() - brute_auroc(&weighted)).abs() < 1e-12,
                 "{n} scans"
             );
+        }
+    }
+
+    #[test]
+    fn each_group_is_counted_against_every_negative_and_the_groups_make_the_whole() {
+        for (n, seed) in [(5, 11), (70, 12)] {
+            let s = scans(n, seed);
+            let c = counts(&s);
+            let all: Vec<_> = s.iter().map(|k| (k, 1.0)).collect();
+            let (mut weighted, mut positives) = (0.0, 0u64);
+            for g in 0..3 {
+                // The group's positives alone, every negative kept.
+                let only: Vec<ScanKeys> = (s.iter())
+                    .map(|k| ScanKeys {
+                        positives: (k.positives.iter().copied())
+                            .filter(|&p| p as usize % 3 == g)
+                            .collect(),
+                        negatives: k.negatives.clone(),
+                    })
+                    .collect();
+                let p: u64 = only.iter().map(|k| k.positives.len() as u64).sum();
+                assert_eq!(c.group_positives[g], p, "{n} scans, group {g}");
+                let Some(a) = c.group_auroc(g) else {
+                    assert_eq!(p, 0);
+                    continue;
+                };
+                let own: Vec<_> = only.iter().map(|k| (k, 1.0)).collect();
+                assert!(
+                    (a - brute_auroc(&own)).abs() < 1e-12,
+                    "{n} scans, group {g}"
+                );
+                weighted += a * p as f64;
+                positives += p;
+            }
+            // The pooled AUROC is the groups' weighted by their positives (the negatives are
+            // shared).
+            assert!((weighted / positives as f64 - brute_auroc(&all)).abs() < 1e-12);
         }
     }
 

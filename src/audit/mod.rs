@@ -305,6 +305,64 @@ pub struct DetectorResult {
     /// than `interval::MIN_BLOCKS` scored scans.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub auroc_interval: Option<interval::AurocInterval>,
+    /// Per inserted class (a generated dataset's `insertions.jsonl`), the same rule, the same
+    /// way round, with only that class's points as the positives, against every negative: what
+    /// the rule finds, class by class (the AUROC is their average weighted by points).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub by_class: Vec<ClassAuroc>,
+}
+
+/// One inserted class's points as a rule's only positives.
+#[derive(Debug, Clone, Serialize)]
+pub struct ClassAuroc {
+    pub class: String,
+    /// Its objects with an evaluated point in a scored scan.
+    pub objects: usize,
+    /// Their evaluated points.
+    pub points: u64,
+    pub auroc: f64,
+}
+
+/// An anomaly point whose instance `insertions.jsonl` does not list is of this class.
+const UNLISTED: &str = "(unlisted)";
+
+/// The inserted objects' classes, read from `insertions.jsonl`: a positive point's group is its
+/// instance's class (the classes in name order, then `UNLISTED`).
+struct InsertedClasses {
+    names: Vec<String>,
+    /// Per scan (`<sequence>/<id>`): instance → class index.
+    of_scan: HashMap<String, HashMap<u16, usize>>,
+}
+
+impl InsertedClasses {
+    /// `None` for a folder without `insertions.jsonl` (not a generated dataset).
+    fn read(root: &Path) -> Result<Option<Self>> {
+        if !root.join(crate::dataset::INSERTIONS).exists() {
+            return Ok(None);
+        }
+        let lines = crate::dataset::read_insertions(root)?;
+        let names: Vec<String> = (lines.iter().flat_map(|l| &l.objects))
+            .map(|o| o.class.clone())
+            .collect::<std::collections::BTreeSet<_>>()
+            .into_iter()
+            .collect();
+        let index = |class: &str| names.iter().position(|n| n == class).expect("listed");
+        let of_scan = (lines.iter())
+            .map(|l| {
+                let objects = l.objects.iter().map(|o| (o.instance, index(&o.class)));
+                (l.scan.clone(), objects.collect())
+            })
+            .collect();
+        Ok(Some(InsertedClasses { names, of_scan }))
+    }
+
+    fn groups(&self) -> usize {
+        self.names.len() + 1
+    }
+
+    fn name(&self, g: usize) -> &str {
+        self.names.get(g).map_or(UNLISTED, String::as_str)
+    }
 }
 
 /// What `audit` found in a dataset.
@@ -432,7 +490,7 @@ fn rules_on_real_objects(
             }
         }
     };
-    let (detectors, scans_scored, chance_ap) = every_rule(&on_base, None, relabel)?;
+    let (detectors, scans_scored, chance_ap) = every_rule(&on_base, None, None, relabel)?;
     Ok(RealObjectRules {
         scans_scored,
         chance_ap,
@@ -445,7 +503,9 @@ fn rules_on_real_objects(
 /// `predictions`, each detector's scores are also written there as a method folder
 /// (`<predictions>/<detector>/sequences/<seq>/scores/<id>.bin`) that `lidar-ood score` reads.
 pub fn audit(ds: &Dataset, predictions: Option<&Path>) -> Result<AuditReport> {
-    let (detectors, scans_scored, chance_ap) = every_rule(ds, predictions, |_| {})?;
+    let classes = InsertedClasses::read(&ds.root)?;
+    let (detectors, scans_scored, chance_ap) =
+        every_rule(ds, predictions, classes.as_ref(), |_| {})?;
     Ok(AuditReport {
         dataset: ds.root.display().to_string(),
         scans: ds.scans.len(),
@@ -457,23 +517,32 @@ pub fn audit(ds: &Dataset, predictions: Option<&Path>) -> Result<AuditReport> {
 }
 
 /// Every detector over `ds`, each scan's labels rewritten by `relabel` first (which points are
-/// the positives): the results, how many scans were scored, and the chance AP. One detector at
-/// a time, each a pass over the scans: the pools of every point of the dataset are held for
-/// one rule (both ways round) at once, not for eight, so the memory is what `score` needs for
-/// two methods.
+/// the positives): the results (by inserted class too, given `classes`), how many scans were
+/// scored, and the chance AP. One detector at a time, each a pass over the scans: the pools of
+/// every point of the dataset are held for one rule (both ways round) at once, not for eight,
+/// so the memory is what `score` needs for two methods.
 fn every_rule(
     ds: &Dataset,
     predictions: Option<&Path>,
+    classes: Option<&InsertedClasses>,
     relabel: impl Fn(&mut [Label]) + Sync,
 ) -> Result<(Vec<DetectorResult>, usize, f64)> {
     let (mut scans_scored, mut chance_ap) = (0, 0.0);
     let mut results = Vec::new();
     for d in detectors() {
-        let (result, scored, chance) = audit_one(ds, &d, predictions, &relabel)?;
+        let (result, scored, chance) = audit_one(ds, &d, predictions, classes, &relabel)?;
         (scans_scored, chance_ap) = (scored, chance);
         results.push(result);
     }
     Ok((results, scans_scored, chance_ap))
+}
+
+/// One scored scan of one rule: its points pooled both ways round, the class index of each of
+/// its evaluated anomaly points in point order (as the pools hold them), and its objects.
+struct ScoredScan {
+    pools: [PointPools; 2],
+    groups: Vec<usize>,
+    objects: Vec<(usize, u16)>,
 }
 
 /// One detector over every scan, scored both ways round: its result, how many scans were
@@ -482,12 +551,14 @@ fn audit_one(
     ds: &Dataset,
     d: &Detector,
     predictions: Option<&Path>,
+    classes: Option<&InsertedClasses>,
     relabel: impl Fn(&mut [Label]) + Sync,
 ) -> Result<(DetectorResult, usize, f64)> {
-    let per_scan: Vec<Option<[PointPools; 2]>> = ds
+    let unlisted = classes.map_or(0, |c| c.groups() - 1);
+    let per_scan: Vec<Option<ScoredScan>> = ds
         .scans
         .par_iter()
-        .map(|s| -> Result<Option<[PointPools; 2]>> {
+        .map(|s| -> Result<Option<ScoredScan>> {
             let (points, mut labels) = read_labeled_scan(&s.scan, &s.labels)?;
             relabel(&mut labels);
             let sc = (d.score)(&points);
@@ -513,16 +584,43 @@ fn audit_one(
             let mut pools = [PointPools::new(), PointPools::new()];
             pools[0].add_labelled(&bins, &labels, ds.anomaly_label, &sc);
             pools[1].add_labelled(&bins, &labels, ds.anomaly_label, &neg);
-            Ok(Some(pools))
+            // The pools keep the evaluated points in point order: so do the classes.
+            let of_instance = classes.and_then(|c| c.of_scan.get(&s.key()));
+            let (mut groups, mut objects) = (Vec::new(), Vec::new());
+            let evaluated = bins.len().min(labels.len()).min(sc.len());
+            for (b, l) in bins[..evaluated].iter().zip(&labels) {
+                if *b != crate::score::NOT_EVALUATED && l.semantic() == ds.anomaly_label {
+                    let g = (of_instance.and_then(|o| o.get(&l.instance()).copied()))
+                        .unwrap_or(unlisted);
+                    groups.push(g);
+                    objects.push((g, l.instance()));
+                }
+            }
+            objects.sort_unstable();
+            objects.dedup();
+            Ok(Some(ScoredScan {
+                pools,
+                groups,
+                objects,
+            }))
         })
         .collect::<Result<_>>()?;
     let scans_scored = per_scan.iter().flatten().count();
-    let scored: Vec<&PointPools> = per_scan.iter().flatten().map(|[plus, _]| plus).collect();
-    let counts = interval::pair_counts(scored.len(), |s| scored[s].points());
+    let scored: Vec<&ScoredScan> = per_scan.iter().flatten().collect();
+    let groups = classes.map_or(1, InsertedClasses::groups);
+    let counts = interval::pair_counts(scored.len(), groups, |s| {
+        let mut group = scored[s].groups.iter();
+        (scored[s].pools[0].points())
+            .map(move |(k, p)| (k, p.then(|| *group.next().expect("a class a positive"))))
+    });
     let plus_interval = interval::auroc_interval(&counts);
+    let mut objects = vec![0usize; groups];
+    for (g, _) in scored.iter().flat_map(|s| &s.objects) {
+        objects[*g] += 1;
+    }
     drop(scored);
     let [mut plus, mut minus] = [PointPools::new(), PointPools::new()];
-    for [a, b] in per_scan.into_iter().flatten() {
+    for ScoredScan { pools: [a, b], .. } in per_scan.into_iter().flatten() {
         plus.append(a);
         minus.append(b);
     }
@@ -537,6 +635,19 @@ fn audit_one(
         direction: if better_minus { -1 } else { 1 },
         metrics: if better_minus { m } else { p },
         auroc_interval: plus_interval.map(|i| if better_minus { i.reversed() } else { i }),
+        by_class: classes.map_or(Vec::new(), |c| {
+            (0..groups)
+                .filter_map(|g| {
+                    let auroc = 100.0 * counts.group_auroc(g)?;
+                    Some(ClassAuroc {
+                        class: c.name(g).to_string(),
+                        objects: objects[g],
+                        points: counts.group_positives[g],
+                        auroc: if better_minus { 100.0 - auroc } else { auroc },
+                    })
+                })
+                .collect()
+        }),
     };
     Ok((result, scans_scored, chance_ap))
 }
@@ -600,8 +711,40 @@ impl std::fmt::Display for AuditReport {
                 interval::MAX_BLOCKS
             )?;
         }
+        self.fmt_by_class(f)?;
         if let Some(o) = &self.objects {
             write!(f, "{o}")?;
+        }
+        Ok(())
+    }
+}
+
+impl AuditReport {
+    /// Each rule's AUROC class by class: a row a class, a column a rule (numbered in the
+    /// table's order).
+    fn fmt_by_class(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let Some(first) = self.detectors.first().filter(|d| !d.by_class.is_empty()) else {
+            return Ok(());
+        };
+        writeln!(
+            f,
+            "by inserted class: each rule's AUROC with only the class's points as the positives, \
+             against every negative (columns: the rules above, in order)"
+        )?;
+        write!(f, "{:<14} {:>7} {:>8}", "class", "objects", "points")?;
+        for k in 1..=self.detectors.len() {
+            write!(f, " {k:>5}")?;
+        }
+        writeln!(f)?;
+        for (row, c) in first.by_class.iter().enumerate() {
+            write!(f, "{:<14} {:>7} {:>8}", c.class, c.objects, c.points)?;
+            for d in &self.detectors {
+                match d.by_class.get(row) {
+                    Some(r) => write!(f, " {:>5.1}", r.auroc)?,
+                    None => write!(f, " {:>5}", "-")?,
+                }
+            }
+            writeln!(f)?;
         }
         Ok(())
     }

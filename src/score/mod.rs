@@ -567,7 +567,7 @@ fn count_tags(tags: &[u8], per_tag: &mut [u64; 16]) {
     }
 }
 
-const NOT_EVALUATED: u8 = u8::MAX;
+pub(crate) const NOT_EVALUATED: u8 = u8::MAX;
 
 /// Where the range bins after the first start.
 const BIN_STARTS_M: [f32; 4] = [10.0, 20.0, 30.0, 40.0];
