@@ -91,9 +91,21 @@ fn check_by_class(report: &Value) -> Vec<(String, (u64, u64))> {
             .sum();
         let mean = weighted / points as f64;
         assert!((mean - num(d, "auroc")).abs() < 1e-6, "{mean} against {d}");
+        // Each class's ρ is the table's (the paper's, in `reflectivity.toml`), and so is ρ̄.
+        let table: toml::Table = (std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("reflectivity.toml"),
+        ))
+        .unwrap()
+        .parse()
+        .unwrap();
+        let rho = table["rho"].as_table().unwrap();
+        let mean = rho.values().map(|v| v.as_float().unwrap()).sum::<f64>() / rho.len() as f64;
+        assert!((num(report, "rho_mean") - mean).abs() < 1e-12, "{mean}");
         for r in rows {
             assert!(r["objects"].as_u64().unwrap() >= 1, "{r}");
             assert_ne!(r["class"], "(unlisted)", "every object is listed: {r}");
+            let class = r["class"].as_str().unwrap();
+            assert_eq!(num(r, "rho"), rho[class].as_float().unwrap(), "{r}");
         }
         let count = |r: &Value, key: &str| r[key].as_u64().unwrap();
         classes = (rows.iter())

@@ -316,6 +316,9 @@ pub struct DetectorResult {
 #[derive(Debug, Clone, Serialize)]
 pub struct ClassAuroc {
     pub class: String,
+    /// Its reflectivity in the dataset's recorded class table (§5; absent for `(unlisted)`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rho: Option<f64>,
     /// Its objects with an evaluated point in a scored scan.
     pub objects: usize,
     /// Their evaluated points.
@@ -330,6 +333,10 @@ const UNLISTED: &str = "(unlisted)";
 /// instance's class (the classes in name order, then `UNLISTED`).
 struct InsertedClasses {
     names: Vec<String>,
+    /// Each name's ρ in the recorded class table.
+    rho: Vec<Option<f64>>,
+    /// The table's ρ̄ (§5), with `dataset.json`.
+    rho_mean: Option<f64>,
     /// Per scan (`<sequence>/<id>`): instance → class index.
     of_scan: HashMap<String, HashMap<u16, usize>>,
 }
@@ -353,7 +360,24 @@ impl InsertedClasses {
                 (l.scan.clone(), objects.collect())
             })
             .collect();
-        Ok(Some(InsertedClasses { names, of_scan }))
+        let table = match crate::dataset::DatasetJson::read_if_present(root)? {
+            Some(ds) => Some(ds.manifest(root)?.classes),
+            None => None,
+        };
+        let rho = (names.iter())
+            .map(|n| {
+                let classes = table.as_ref().map(|t| t.classes.iter());
+                classes
+                    .and_then(|mut c| c.find(|c| &c.name == n))
+                    .map(|c| c.rho)
+            })
+            .collect();
+        Ok(Some(InsertedClasses {
+            names,
+            rho,
+            rho_mean: table.map(|t| t.rho_mean),
+            of_scan,
+        }))
     }
 
     fn groups(&self) -> usize {
@@ -374,6 +398,9 @@ pub struct AuditReport {
     /// The AP of a rule that knows nothing: the anomaly share of the evaluated points (%).
     pub chance_ap: f64,
     pub detectors: Vec<DetectorResult>,
+    /// ρ̄ of the dataset's recorded class table (§5), beside the classes' ρ in `by_class`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rho_mean: Option<f64>,
     /// With a base: the objects against the real ones.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub objects: Option<ObjectAudit>,
@@ -512,6 +539,7 @@ pub fn audit(ds: &Dataset, predictions: Option<&Path>) -> Result<AuditReport> {
         scans_scored,
         chance_ap,
         detectors,
+        rho_mean: classes.and_then(|c| c.rho_mean),
         objects: None,
     })
 }
@@ -641,6 +669,7 @@ fn audit_one(
                     let auroc = 100.0 * counts.group_auroc(g)?;
                     Some(ClassAuroc {
                         class: c.name(g).to_string(),
+                        rho: c.rho.get(g).copied().flatten(),
                         objects: objects[g],
                         points: counts.group_positives[g],
                         auroc: if better_minus { 100.0 - auroc } else { auroc },
@@ -726,18 +755,30 @@ impl AuditReport {
         let Some(first) = self.detectors.first().filter(|d| !d.by_class.is_empty()) else {
             return Ok(());
         };
+        let rho_mean = self
+            .rho_mean
+            .map_or(String::new(), |r| format!("; ρ̄ {r:.3}"));
         writeln!(
             f,
             "by inserted class: each rule's AUROC with only the class's points as the positives, \
-             against every negative (columns: the rules above, in order)"
+             against every negative (columns: the rules above, in order{rho_mean})"
         )?;
-        write!(f, "{:<14} {:>7} {:>8}", "class", "objects", "points")?;
+        write!(
+            f,
+            "{:<14} {:>5} {:>7} {:>8}",
+            "class", "ρ", "objects", "points"
+        )?;
         for k in 1..=self.detectors.len() {
             write!(f, " {k:>5}")?;
         }
         writeln!(f)?;
         for (row, c) in first.by_class.iter().enumerate() {
-            write!(f, "{:<14} {:>7} {:>8}", c.class, c.objects, c.points)?;
+            let rho = c.rho.map_or("-".to_string(), |r| format!("{r:.2}"));
+            write!(
+                f,
+                "{:<14} {rho:>5} {:>7} {:>8}",
+                c.class, c.objects, c.points
+            )?;
             for d in &self.detectors {
                 match d.by_class.get(row) {
                     Some(r) => write!(f, " {:>5.1}", r.auroc)?,
