@@ -81,6 +81,15 @@ fn plant_off_grid(dataset: &Path, class: &str) {
 /// Each rule's AUROC by inserted class: the classes' points are the rule's positives, and
 /// their AUROCs, weighted by points, are the rule's. The classes with their objects and points.
 fn check_by_class(report: &Value) -> Vec<(String, (u64, u64))> {
+    // Each class's ρ is the table's (the paper's, in `reflectivity.toml`), and so is ρ̄.
+    let table: toml::Table =
+        (std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("reflectivity.toml")))
+            .unwrap()
+            .parse()
+            .unwrap();
+    let rho = table["rho"].as_table().unwrap();
+    let mean = rho.values().map(|v| v.as_float().unwrap()).sum::<f64>() / rho.len() as f64;
+    assert!((num(report, "rho_mean") - mean).abs() < 1e-12, "{mean}");
     let mut classes = Vec::new();
     for d in report["detectors"].as_array().unwrap() {
         let rows = d["by_class"].as_array().unwrap_or_else(|| panic!("{d}"));
@@ -91,16 +100,6 @@ fn check_by_class(report: &Value) -> Vec<(String, (u64, u64))> {
             .sum();
         let mean = weighted / points as f64;
         assert!((mean - num(d, "auroc")).abs() < 1e-6, "{mean} against {d}");
-        // Each class's ρ is the table's (the paper's, in `reflectivity.toml`), and so is ρ̄.
-        let table: toml::Table = (std::fs::read_to_string(
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("reflectivity.toml"),
-        ))
-        .unwrap()
-        .parse()
-        .unwrap();
-        let rho = table["rho"].as_table().unwrap();
-        let mean = rho.values().map(|v| v.as_float().unwrap()).sum::<f64>() / rho.len() as f64;
-        assert!((num(report, "rho_mean") - mean).abs() < 1e-12, "{mean}");
         for r in rows {
             assert!(r["objects"].as_u64().unwrap() >= 1, "{r}");
             assert_ne!(r["class"], "(unlisted)", "every object is listed: {r}");

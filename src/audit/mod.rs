@@ -365,12 +365,7 @@ impl InsertedClasses {
             None => None,
         };
         let rho = (names.iter())
-            .map(|n| {
-                let classes = table.as_ref().map(|t| t.classes.iter());
-                classes
-                    .and_then(|mut c| c.find(|c| &c.name == n))
-                    .map(|c| c.rho)
-            })
+            .map(|n| Some(table.as_ref()?.classes.iter().find(|c| &c.name == n)?.rho))
             .collect();
         Ok(Some(InsertedClasses {
             names,
