@@ -296,3 +296,33 @@ fn only_selected_models_are_parsed() {
         std::fs::read(second.join("SHA256SUMS")).unwrap()
     );
 }
+
+#[test]
+fn a_run_without_effects_says_how_to_audit_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let (base, modelnet) = synthetic_inputs(dir.path(), 2);
+    let generate = |out: &str, extra: &[&str]| {
+        let out = dir.path().join(out);
+        let o = run(&generate_args(&base, &modelnet, &out, extra));
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        (
+            String::from_utf8_lossy(&o.stdout).into_owned(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    // The paper's objects are perfect: the user is told how to see what that gives away, on
+    // stderr, so that a --json summary stays one document.
+    let (stdout, stderr) = generate("paper", &["--json"]);
+    let audit = format!(
+        "lidar-ood audit --dataset {}",
+        dir.path().join("paper").display()
+    );
+    assert!(
+        stderr.contains("--sensor-effects scan") && stderr.contains(&audit),
+        "{stderr}"
+    );
+    let summary: serde_json::Value = serde_json::from_str(&stdout).expect("one JSON document");
+    assert!(summary.is_object(), "{stdout}");
+    let (_, stderr) = generate("effects", &["--sensor-effects", "scan"]);
+    assert!(!stderr.contains("lidar-ood audit"), "{stderr}");
+}

@@ -65,6 +65,18 @@ pub struct Args {
     rrd_every: usize,
 }
 
+/// Said after a run without sensor effects: what a user regenerating the paper's datasets
+/// should know before reading a method's numbers on them.
+fn perfect_objects_note(out: &std::path::Path) -> String {
+    format!(
+        "note: without --sensor-effects the inserted objects carry none of the sensor's \
+         imperfections, and rules of one line on what the sensor writes find them (run \
+         `lidar-ood audit --dataset {}`; README, \"No shortcuts\"); --sensor-effects scan gives \
+         them the scan's own",
+        out.display()
+    )
+}
+
 pub fn run(args: Args) -> lidar_ood::Result<()> {
     let manifest = Manifest::load(&args.manifest)?;
     let mut opts = Options::new(manifest, &args.split, &args.base, &args.modelnet, &args.out);
@@ -88,6 +100,10 @@ pub fn run(args: Args) -> lidar_ood::Result<()> {
     let summary = args.jobs.run(|| generate::run(&opts))?;
     bar.finish_and_clear();
     crate::cmd::show(&summary, args.json);
+    if opts.sensor_effects.is_none() {
+        // On stderr, so a --json summary stays one document.
+        eprintln!("{}", perfect_objects_note(&args.out));
+    }
     if let Some(rrd) = args.rrd {
         if !summary.finalized {
             println!("not recording: the dataset is not finalized until every shard is done");
