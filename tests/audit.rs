@@ -24,6 +24,9 @@ fn num(v: &Value, key: &str) -> f64 {
     v[key].as_f64().unwrap_or_else(|| panic!("{key} of {v}"))
 }
 
+/// Added to an intensity on the 0.01 grid, it puts it off the grid.
+const OFF_GRID: f32 = 0.001_234_5;
+
 /// Move every anomaly point of each scan to the end of its file, object by object, and put its
 /// intensity off the 0.01 grid: the dataset as the generator wrote it before this issue.
 fn plant_shortcuts(dataset: &Path) {
@@ -39,7 +42,7 @@ fn plant_shortcuts(dataset: &Path) {
         let (mut op, mut ol) = (Vec::new(), Vec::new());
         for (q, m) in points.into_iter().zip(labels) {
             if m.semantic() == 2 {
-                op.push([q[0], q[1], q[2], q[3] + 0.001_234_5]);
+                op.push([q[0], q[1], q[2], q[3] + OFF_GRID]);
                 ol.push(m);
             } else {
                 p.push(q);
@@ -65,15 +68,13 @@ fn plant_off_grid(dataset: &Path, class: &str) {
             continue;
         }
         let (seq, id) = line.sequence_and_id();
-        let dir = dataset.join("sequences").join(seq);
-        let bin = dir.join(format!("velodyne/{id}.bin"));
-        let label = dir.join(format!("labels/{id}.label"));
-        let (mut points, labels) = read_labeled_scan(&bin, &label).unwrap();
+        let (mut points, labels) = labelled_scan(dataset, seq, id);
         for (q, m) in points.iter_mut().zip(&labels) {
             if m.semantic() == 2 && planted.contains(&m.instance()) {
-                q[3] += 0.001_234_5;
+                q[3] += OFF_GRID;
             }
         }
+        let bin = dataset.join(format!("sequences/{seq}/velodyne/{id}.bin"));
         write_scan(&bin, &points).unwrap();
     }
 }
