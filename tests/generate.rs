@@ -255,6 +255,15 @@ fn generate_rejects_bad_input_by_name() {
         &out,
     ));
     assert!(e.contains("triple"), "{e}");
+    // An output that is a file: named, said to be no folder, and left as it was.
+    let file = dir.path().join("out.txt");
+    std::fs::write(&file, "notes").unwrap();
+    let e = run_err(&generate_args(&base, &modelnet, &file, &[]));
+    assert!(e.contains("out.txt") && e.contains("not a folder"), "{e}");
+    assert_eq!(std::fs::read(&file).unwrap(), b"notes");
+    // No scans at all asked for: refused as an argument, before anything is read.
+    let e = run_err(&generate_args(&base, &modelnet, &out, &["--limit", "0"]));
+    assert!(e.contains("--limit") && e.contains('0'), "{e}");
 }
 
 #[test]

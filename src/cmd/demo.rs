@@ -16,6 +16,8 @@ pub struct Args {
     /// Synthetic base scans to make.
     #[arg(long, default_value_t = 50)]
     scans: usize,
+    /// Seed of the synthetic base scans (the two splits are drawn with the manifest's own
+    /// seed, as `generate` without `--seed`).
     #[arg(long, default_value_t = 0)]
     seed: u64,
 }

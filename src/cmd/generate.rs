@@ -45,8 +45,8 @@ pub struct Args {
     /// SLURM_ARRAY_TASK_COUNT. Any number of shards may start at once into one folder.
     #[arg(long)]
     shard: Option<Shard>,
-    /// Only the first N scans of the list.
-    #[arg(long)]
+    /// Only the first N scans of the list (N at least 1).
+    #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     limit: Option<usize>,
     /// Comma-separated sequences to use instead of the manifest's list.
     #[arg(long, value_delimiter = ',')]

@@ -60,6 +60,13 @@ impl RunFolder {
     /// refused, naming what differs, without touching it (`force` starts it over); a folder
     /// holding anything but a run's files is always refused.
     pub fn claim(out: &Path, identity: &RunIdentity, force: bool) -> Result<Self> {
+        if out.exists() && !out.is_dir() {
+            // The system's own word for it is "File exists" (os error 17).
+            return Err(Error::invalid(
+                out,
+                "not a folder: the output is a dataset folder (a new one, or one a run made)",
+            ));
+        }
         std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
         let folder = RunFolder {
             out: out.to_path_buf(),
