@@ -36,7 +36,7 @@ class PointMetrics:
     more anomalous, cast to float32 as the STU script does), ``labels`` (N,) uint32/int32/int64
     raw SemanticKITTI labels (semantic id in the low 16 bits). Points that are unlabelled or
     outside 2.5-50 m are ignored; under ``protocol="stu"`` a scan with fewer than 5 anomaly
-    points left is skipped (``"all-scans"`` keeps it). About 5 bytes are kept per evaluated
+    points left is skipped (``"all-scans"`` keeps it). About 4 bytes are kept per evaluated
     point; contiguous float32 scores are read without a copy.
     """
 

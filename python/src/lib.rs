@@ -197,7 +197,7 @@ fn semantics(obj: &Bound<'_, PyAny>) -> PyResult<Vec<u16>> {
 }
 
 /// STU's point-level metrics, fed scan by scan: the exact numbers of `lidar-ood score`, with
-/// 5 bytes per evaluated point kept.
+/// about 4 bytes per evaluated point kept.
 #[pyclass(module = "lidar_ood._lidar_ood")]
 struct PointMetrics {
     anomaly_label: u16,

@@ -26,6 +26,7 @@ use serde::Serialize;
 use crate::error::Result;
 use crate::io::{read_labeled_scan, write_atomic_hashed, Label, Point};
 use crate::score::curve::PointMetrics;
+use crate::score::curve::{is_positive, key, tag};
 use crate::score::{evaluated_bins, stu_range, Dataset, PointPools, Protocol};
 
 /// One trivial detector: its name, the rule in words, and the rule.
@@ -560,10 +561,12 @@ fn every_rule(
     Ok((results, scans_scored, chance_ap))
 }
 
-/// One scored scan of one rule: its points pooled both ways round, the class index of each of
-/// its evaluated anomaly points in point order (as the pools hold them), and its objects.
+/// One scored scan of one rule: the keys of its evaluated points both ways round and their
+/// tags, in point order; the class index of each of its evaluated anomaly points, in the same
+/// order; and its objects.
 struct ScoredScan {
-    pools: [PointPools; 2],
+    keys: [Vec<u32>; 2],
+    tags: Vec<u8>,
     groups: Vec<usize>,
     objects: Vec<(usize, u16)>,
 }
@@ -603,16 +606,20 @@ fn audit_one(
             ) else {
                 return Ok(None);
             };
-            let neg: Vec<f32> = sc.iter().map(|v| -v).collect();
-            let mut pools = [PointPools::new(), PointPools::new()];
-            pools[0].add_labelled(&bins, &labels, ds.anomaly_label, &sc);
-            pools[1].add_labelled(&bins, &labels, ds.anomaly_label, &neg);
-            // The pools keep the evaluated points in point order: so do the classes.
+            // The evaluated points in point order, and the class of each anomaly among them.
             let of_instance = classes.and_then(|c| c.of_scan.get(&s.key()));
+            let (mut keys, mut tags) = ([Vec::new(), Vec::new()], Vec::new());
             let (mut groups, mut objects) = (Vec::new(), Vec::new());
             let evaluated = bins.len().min(labels.len()).min(sc.len());
-            for (b, l) in bins[..evaluated].iter().zip(&labels) {
-                if *b != crate::score::NOT_EVALUATED && l.semantic() == ds.anomaly_label {
+            for ((&b, l), &v) in bins[..evaluated].iter().zip(&labels).zip(&sc) {
+                if b == crate::score::NOT_EVALUATED {
+                    continue;
+                }
+                let anomaly = l.semantic() == ds.anomaly_label;
+                keys[0].push(key(v));
+                keys[1].push(key(-v));
+                tags.push(tag(anomaly, b));
+                if anomaly {
                     let g = (of_instance.and_then(|o| o.get(&l.instance()).copied()))
                         .unwrap_or(unlisted);
                     groups.push(g);
@@ -622,7 +629,8 @@ fn audit_one(
             objects.sort_unstable();
             objects.dedup();
             Ok(Some(ScoredScan {
-                pools,
+                keys,
+                tags,
                 groups,
                 objects,
             }))
@@ -633,8 +641,12 @@ fn audit_one(
     let groups = classes.map_or(1, InsertedClasses::groups);
     let counts = interval::pair_counts(scored.len(), groups, |s| {
         let mut group = scored[s].groups.iter();
-        (scored[s].pools[0].points())
-            .map(move |(k, p)| (k, p.then(|| *group.next().expect("a class a positive"))))
+        (scored[s].keys[0].iter().zip(&scored[s].tags)).map(move |(&k, &t)| {
+            (
+                k,
+                is_positive(t).then(|| *group.next().expect("a class a positive")),
+            )
+        })
     });
     let plus_interval = interval::auroc_interval(&counts);
     let mut objects = vec![0usize; groups];
@@ -643,9 +655,9 @@ fn audit_one(
     }
     drop(scored);
     let [mut plus, mut minus] = [PointPools::new(), PointPools::new()];
-    for ScoredScan { pools: [a, b], .. } in per_scan.into_iter().flatten() {
-        plus.append(a);
-        minus.append(b);
+    for ScoredScan { keys, tags, .. } in per_scan.into_iter().flatten() {
+        plus.add_tagged(&keys[0], &tags);
+        minus.add_tagged(&keys[1], &tags);
     }
     let (p, _) = plus.metrics();
     let (m, _) = minus.metrics();

@@ -1,9 +1,11 @@
 //! Point-level metrics exactly as scikit-learn computes them (`roc_curve` with its default
 //! `drop_intermediate=True`, `auc`, `average_precision_score`), on float32 scores as the STU
-//! script casts them. A pooled point costs its 4-byte key and a 1-byte tag (its side and range
-//! bin); the sort packs each key's low half with its tag into 4 more bytes.
+//! script casts them. A pooled point costs 4 bytes: the low 20 bits of its key above its tag (its
+//! side and range bin), in the bucket its top 12 bits pick (`buckets`).
 
 use serde::Serialize;
+
+use super::buckets::{for_each_sorted_bucket, Buckets};
 
 /// A score as a u32 whose ascending order is the score's descending order (−0 and +0 are one
 /// score, as for numpy), so pools sort with a radix sort and compare as integers.
@@ -69,12 +71,6 @@ pub const MAX_RUNS: usize = 8;
 /// Bit of a tag marking a positive; the low 3 bits are the run.
 const POSITIVE: u64 = 8;
 
-/// The top 16 bits of a key pick its bucket in the sort.
-const BUCKETS: usize = 1 << 16;
-
-/// Fewer keys than this are sorted whole rather than by bucket.
-const BUCKETED_FROM: usize = 4 * BUCKETS;
-
 /// The tag of a key on side `positive` in run `run` (below [`MAX_RUNS`]).
 #[inline]
 pub fn tag(positive: bool, run: u8) -> u8 {
@@ -104,17 +100,16 @@ pub fn point_metrics_by_run(
     (m, run_ap)
 }
 
-/// [`point_metrics_by_run`] of keys each with its own [`tag`], `per_tag[t]` of them tagged
-/// `t`: the pooled metrics and the AP of each of the first `runs` runs.
-pub fn tagged_metrics(
-    keys: &[u32],
-    tags: &[u8],
+/// [`point_metrics_by_run`] of tagged keys kept by bucket, in parts (a pool's, in any order),
+/// `per_tag[t]` of them tagged `t`: the pooled metrics and the AP of each of the first `runs`
+/// runs.
+pub fn bucketed_metrics(
+    parts: &[&Buckets],
     per_tag: &[u64; 16],
     runs: usize,
 ) -> (PointMetrics, Vec<Option<f64>>) {
-    assert_eq!(keys.len(), tags.len(), "a tag a key");
     assert!(runs <= MAX_RUNS, "at most {MAX_RUNS} runs a side");
-    let (m, run_ap, _) = curve_pass(&Source::Tagged { keys, tags }, per_tag, runs);
+    let (m, run_ap, _) = curve_pass(parts, per_tag, runs);
     (m, run_ap)
 }
 
@@ -135,26 +130,26 @@ fn runs_pass(
     } else {
         0
     };
-    let tagged: Vec<(&[u32], u8)> = (pos.iter().enumerate())
+    let tagged = (pos.iter().enumerate())
         .map(|(k, r)| (*r, tag(true, k as u8)))
         .chain(
             neg.iter()
                 .enumerate()
                 .map(|(k, r)| (*r, tag(false, k as u8))),
-        )
-        .collect();
-    let mut per_tag = [0u64; 16];
-    for (r, t) in &tagged {
-        per_tag[*t as usize] += r.len() as u64;
+        );
+    let (mut keys, mut per_tag) = (Buckets::default(), [0u64; 16]);
+    for (r, t) in tagged {
+        per_tag[t as usize] += r.len() as u64;
+        keys.extend(r, &vec![t; r.len()]);
     }
-    curve_pass(&Source::Runs(tagged), &per_tag, runs)
+    curve_pass(&[&keys], &per_tag, runs)
 }
 
-/// The pass over every key of `source`, `per_tag[t]` of them tagged `t`; the AP of each of
+/// The pass over every key of `parts`, `per_tag[t]` of them tagged `t`; the AP of each of
 /// the first `runs` runs; and the number of ROC points drop_intermediate kept (0 without
 /// negatives).
 fn curve_pass(
-    source: &Source,
+    parts: &[&Buckets],
     per_tag: &[u64; 16],
     runs: usize,
 ) -> (PointMetrics, Vec<Option<f64>>, u64) {
@@ -172,7 +167,7 @@ fn curve_pass(
         return (m, vec![None; runs], 0);
     }
     let mut walk = Walk::new(np, nn, per_tag[POSITIVE as usize..][..runs].to_vec());
-    for_each_sorted_chunk(source, |chunk| walk.chunk(chunk));
+    for_each_sorted_bucket(parts, |high, keys| walk.walk(keys, |p| high | u64::from(p)));
     let Walk {
         ap,
         run_ap,
@@ -195,135 +190,6 @@ fn curve_pass(
         m.threshold = Some(score_of(t) as f64);
     }
     (m, run_ap, roc.kept)
-}
-
-/// Keys with their tags, as the sort reads them.
-enum Source<'a> {
-    /// Runs of keys, a tag a run.
-    Runs(Vec<(&'a [u32], u8)>),
-    /// Keys, a tag a key.
-    Tagged { keys: &'a [u32], tags: &'a [u8] },
-}
-
-impl Source<'_> {
-    fn len(&self) -> usize {
-        match self {
-            Source::Runs(runs) => runs.iter().map(|(r, _)| r.len()).sum(),
-            Source::Tagged { keys, .. } => keys.len(),
-        }
-    }
-
-    #[inline(always)]
-    fn for_each_key(&self, mut f: impl FnMut(u32)) {
-        match self {
-            Source::Runs(runs) => runs.iter().for_each(|(r, _)| r.iter().for_each(|&k| f(k))),
-            Source::Tagged { keys, .. } => keys.iter().for_each(|&k| f(k)),
-        }
-    }
-
-    #[inline(always)]
-    fn for_each_tagged(&self, mut f: impl FnMut(u32, u8)) {
-        match self {
-            Source::Runs(runs) => runs
-                .iter()
-                .for_each(|(r, t)| r.iter().for_each(|&k| f(k, *t))),
-            Source::Tagged { keys, tags } => keys.iter().zip(*tags).for_each(|(&k, &t)| f(k, t)),
-        }
-    }
-}
-
-/// Every key of `source`, tagged with its side and run (`key << 4 | tag`), handed to `f` in
-/// ascending key order, a chunk at a time; equal keys are always in one chunk. Large pools go
-/// by bucket: one counting pass on the keys' top 16 bits, one scatter that packs each key's low
-/// 16 bits with its tag into 4 bytes, then each bucket sorted on those 16 bits while it is in
-/// cache and handed on at once (the pooled keys are written once, and never merged).
-fn for_each_sorted_chunk(source: &Source, mut f: impl FnMut(Chunk)) {
-    let n = source.len();
-    if n < BUCKETED_FROM {
-        let mut all: Vec<u64> = Vec::with_capacity(n);
-        source.for_each_tagged(|k, t| all.push((u64::from(k) << 4) | u64::from(t)));
-        radsort::sort(&mut all);
-        f(Chunk::Tagged(&all));
-        return;
-    }
-    let mut start = vec![0usize; BUCKETS + 1];
-    source.for_each_key(|k| start[(k >> 16) as usize + 1] += 1);
-    for b in 0..BUCKETS {
-        start[b + 1] += start[b];
-    }
-    let mut next = start.clone();
-    let mut packed = super::huge_pages::HugeVec::<u32>::zeroed(n);
-    let packed = packed.as_mut_slice();
-    source.for_each_tagged(|k, t| {
-        let b = (k >> 16) as usize;
-        packed[next[b]] = ((k & 0xFFFF) << 4) | u32::from(t);
-        next[b] += 1;
-    });
-    let mut tmp = Vec::new();
-    for b in 0..BUCKETS {
-        let bucket = &mut packed[start[b]..start[b + 1]];
-        if bucket.is_empty() {
-            continue;
-        }
-        sort_packed(bucket, &mut tmp);
-        f(Chunk::Packed {
-            high: (b as u64) << 20,
-            keys: bucket,
-        });
-    }
-}
-
-/// Tagged keys (`key << 4 | tag`) in ascending key order: all of them, or one bucket's packed
-/// keys (low 16 key bits above the tag) under its top 16 key bits, walked as they lie.
-#[derive(Clone, Copy)]
-enum Chunk<'a> {
-    Tagged(&'a [u64]),
-    Packed { high: u64, keys: &'a [u32] },
-}
-
-impl Chunk<'_> {
-    #[cfg(test)]
-    fn tagged(&self) -> Vec<u64> {
-        match *self {
-            Chunk::Tagged(k) => k.to_vec(),
-            Chunk::Packed { high, keys } => keys.iter().map(|&p| high | u64::from(p)).collect(),
-        }
-    }
-}
-
-/// A bucket's packed keys (low 16 key bits above a 4-bit tag) sorted on their key bits: two
-/// counting passes of 8 bits, through `tmp` and back. (`radsort` on the whole word takes a
-/// third pass for the tag's byte: 1.07x the whole `score` on real multi.)
-fn sort_packed(keys: &mut [u32], tmp: &mut Vec<u32>) {
-    if keys.len() <= 64 {
-        keys.sort_unstable(); // by key, then tag: the tag order within a key does not matter
-        return;
-    }
-    let mut count = [[0usize; 256]; 2];
-    for &p in keys.iter() {
-        count[0][((p >> 4) & 0xFF) as usize] += 1;
-        count[1][(p >> 12) as usize] += 1;
-    }
-    for c in count.iter_mut() {
-        let mut sum = 0;
-        for slot in c.iter_mut() {
-            let n = *slot;
-            *slot = sum;
-            sum += n;
-        }
-    }
-    tmp.clear();
-    tmp.resize(keys.len(), 0);
-    for &p in keys.iter() {
-        let slot = &mut count[0][((p >> 4) & 0xFF) as usize];
-        tmp[*slot] = p;
-        *slot += 1;
-    }
-    for &p in tmp.iter() {
-        let slot = &mut count[1][(p >> 12) as usize];
-        keys[*slot] = p;
-        *slot += 1;
-    }
 }
 
 /// The pass over the distinct thresholds (sklearn's `_binary_clf_curve`), in constant memory:
@@ -368,15 +234,8 @@ impl Walk {
         }
     }
 
-    /// Tagged keys in ascending order, all of each key among them.
-    fn chunk(&mut self, chunk: Chunk) {
-        match chunk {
-            Chunk::Tagged(keys) => self.walk(keys, |k| k),
-            Chunk::Packed { high, keys } => self.walk(keys, |p| high | u64::from(p)),
-        }
-    }
-
-    /// [`Walk::chunk`] on keys that `tagged` turns into `key << 4 | tag`.
+    /// Keys that `tagged` turns into `key << 4 | tag`, in ascending order, all of each key
+    /// among them.
     #[inline(always)]
     fn walk<T: Copy>(&mut self, keys: &[T], tagged: impl Fn(T) -> u64) {
         let at = |i: usize| tagged(keys[i]);
@@ -533,11 +392,11 @@ impl Roc {
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
 
     /// A reproducible stream of test draws.
-    fn xorshift(mut state: u64) -> impl FnMut() -> u64 {
+    pub(in crate::score) fn xorshift(mut state: u64) -> impl FnMut() -> u64 {
         move || {
             state ^= state << 13;
             state ^= state >> 7;
@@ -608,53 +467,6 @@ mod tests {
         let a = metrics(&[0.0, -0.0, 1.0], &[1, 0, 1]);
         let b = metrics(&[0.0, 0.0, 1.0], &[1, 0, 1]);
         assert_eq!(a, b);
-    }
-
-    #[test]
-    fn tagged_keys_come_sorted_with_their_tags_and_ties_in_one_chunk() {
-        // Spread, clustered and all-equal keys, above and below the bucketing threshold.
-        let mut next = xorshift(0x9e37_79b9_7f4a_7c15u64);
-        let cases: Vec<Vec<u32>> = vec![
-            (0..300_000)
-                .map(|_| key((next() >> 40) as f32 / 16_777_216.0))
-                .collect(),
-            (0..300_000)
-                .map(|_| key(((next() >> 60) as f32) / 4.0))
-                .collect(),
-            vec![key(0.5); 270_000],
-            (0..1000).map(|_| next() as u32).collect(),
-            (0..400_000).map(|_| next() as u32).collect(),
-        ];
-        for v in cases {
-            // Split into a positive run and three negative ones.
-            let (p, rest) = v.split_at(v.len() / 50);
-            let (n0, rest) = rest.split_at(rest.len() / 3);
-            let (n1, n2) = rest.split_at(rest.len() / 2);
-            let mut want: Vec<u64> = p.iter().map(|&k| (u64::from(k) << 4) | 8).collect();
-            for (tag, run) in [n0, n1, n2].iter().enumerate() {
-                want.extend(run.iter().map(|&k| (u64::from(k) << 4) | tag as u64));
-            }
-            want.sort_unstable();
-            let mut got: Vec<u64> = Vec::new();
-            let mut spans: Vec<(u64, u64)> = Vec::new();
-            let source = Source::Runs(vec![(p, 8), (n0, 0), (n1, 1), (n2, 2)]);
-            for_each_sorted_chunk(&source, |chunk| {
-                let chunk = chunk.tagged();
-                spans.push((chunk[0] >> 4, chunk[chunk.len() - 1] >> 4));
-                got.extend_from_slice(&chunk);
-            });
-            assert!(
-                got.windows(2).all(|w| w[0] >> 4 <= w[1] >> 4),
-                "ascending keys"
-            );
-            got.sort_unstable();
-            assert_eq!(got, want, "every key once, with its tag");
-            // A chunk's last key is below the next chunk's first: no tie straddles two.
-            assert!(
-                spans.windows(2).all(|w| w[0].1 < w[1].0),
-                "a tie straddles chunks"
-            );
-        }
     }
 
     #[test]
@@ -770,7 +582,7 @@ mod tests {
         };
         // Coarse grids give ties within and across runs; fine ones give long negative stretches
         // (walked as stretches); a 1/4096 grid, stretches broken by ties and positives. The
-        // last cases hold more than BUCKETED_FROM keys: the sort goes by bucket.
+        // last cases fill their buckets' chunks many times over.
         for (case, grid) in [4u64, 64, 4096, 1 << 20]
             .into_iter()
             .cycle()

@@ -1,15 +1,15 @@
 //! Large buffers of the point pools in anonymous memory asked for in 2 MiB pages (Linux's
 //! transparent huge pages, given on request in its `madvise` mode, the common default). The
 //! pools of a real multi split hold 30 MB of keys: in 4 KiB pages that is 7 000 page faults,
-//! each with its zeroing (about 2.5 µs a page here), and the sort's scatter over them missed
-//! the TLB on nearly every write. Advice only: the memory and its contents are the same either
-//! way, and where the system gives no huge pages nothing changes.
+//! each with its zeroing (about 2.5 µs a page here), and the scatter of the keys into their
+//! buckets missed the TLB on nearly every write. Advice only: the memory and its contents are
+//! the same either way, and where the system gives no huge pages nothing changes.
 
 use bytemuck::Pod;
 use memmap2::{Advice, MmapMut};
 
 /// A growable buffer of plain values, `len` of them in use: in an ordinary allocation while it
-/// is small (a pool of one scan, as `audit` keeps one a scan), then in an anonymous mapping of
+/// is small (a pool of a few points, as a test or a Python caller may keep), then in an anonymous mapping of
 /// its own, asked for in huge pages before it is touched.
 pub struct HugeVec<T: Pod> {
     /// The values while they fit in [`HugeVec::SMALL_BYTES`], initialised up to its own length
@@ -33,20 +33,8 @@ impl<T: Pod> HugeVec<T> {
         }
     }
 
-    /// `n` zeros.
-    pub fn zeroed(n: usize) -> Self {
-        let mut v = Self::new();
-        v.reserve(n);
-        v.len = n;
-        v
-    }
-
     pub fn len(&self) -> usize {
         self.len
-    }
-
-    pub fn is_empty(&self) -> bool {
-        self.len == 0
     }
 
     /// How many values fit without growing.
@@ -61,17 +49,19 @@ impl<T: Pod> HugeVec<T> {
         &self.room()[..self.len]
     }
 
-    pub fn as_mut_slice(&mut self) -> &mut [T] {
-        let len = self.len;
-        &mut self.room_mut()[..len]
-    }
-
     /// The room for at least `n` more values after the ones in use (grown first if need be):
     /// what is written there is kept by [`HugeVec::commit`].
     pub fn spare(&mut self, n: usize) -> &mut [T] {
         self.reserve(n);
         let len = self.len;
         &mut self.room_mut()[len..]
+    }
+
+    /// Every value there is room for once there is room for `n` more: those in use, then the
+    /// room after them (kept by [`HugeVec::commit`]).
+    pub fn room_for(&mut self, n: usize) -> &mut [T] {
+        self.reserve(n);
+        self.room_mut()
     }
 
     /// Take the first `n` values of the room into use.
@@ -181,7 +171,7 @@ mod tests {
     #[test]
     fn values_survive_growth_and_the_room_is_kept_by_commit_only() {
         let mut v = HugeVec::<u32>::new();
-        assert!(v.is_empty() && v.as_slice().is_empty());
+        assert!(v.len() == 0 && v.as_slice().is_empty());
         let mut want = Vec::new();
         // Past the ordinary allocation (512 Ki u32) and the first mapping (1 Mi), in pieces
         // of odd sizes.
@@ -204,9 +194,12 @@ mod tests {
         }
         let c = v.clone();
         assert_eq!(c.as_slice(), v.as_slice());
-        v.as_mut_slice()[5] = 99;
-        assert_eq!(c.as_slice()[5], want[5]);
-        assert_eq!(HugeVec::<u8>::zeroed(10).as_slice(), &[0u8; 10]);
+        v.room_for(0)[5] = 99;
+        assert_eq!((c.as_slice()[5], v.as_slice()[5]), (want[5], 99));
+        // The whole room: the values in use, then at least the room asked for.
+        let len = v.len();
+        assert!(v.room_for(10).len() >= len + 10);
+        assert_eq!(&v.room_for(0)[6..len], &want[6..]);
     }
 
     #[test]

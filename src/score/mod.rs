@@ -1,6 +1,7 @@
 //! `lidar-ood score`: STU-compatible point-level, range-binned, object-level and semantic
 //! metrics for one or more methods (§8).
 
+mod buckets;
 pub mod cluster;
 pub mod curve;
 mod huge_pages;
@@ -21,9 +22,9 @@ use crate::io::{map_labeled_scan, read_labeled_scan, read_labels_for, Label, Poi
 use crate::layout::{list_scans, ScanRef};
 use crate::manifest::{BaseLayout, LabelTable};
 
+use buckets::Buckets;
 use cluster::{cluster, Clustering, ThresholdRule};
-use curve::{key, tag, tagged_metrics, PointMetrics};
-use huge_pages::HugeVec;
+use curve::{bucketed_metrics, key, tag, PointMetrics};
 use miou::{Confusion, SemanticMetrics};
 use object::{match_scan, object_metrics, ObjectCounts, ObjectMetrics};
 use predictions::{read_scores, scan_scores, Method};
@@ -417,13 +418,14 @@ fn evaluated_bin(range: f32, semantic: u16) -> u8 {
     }
 }
 
-/// The point-level pool of one method: the float32 score key of each evaluated point and its
-/// tag (anomaly or not, range bin), 5 bytes a point, in two buffers that grow into huge pages
-/// (`huge_pages::HugeVec`). `score` and the Python `PointMetrics` both pool through it.
+/// The point-level pool of one method: the float32 score key of each evaluated point with its
+/// tag (anomaly or not, range bin), 4 bytes a point, kept by the bucket of the curve's sort
+/// (`buckets::Buckets`). `score`, `audit` and the Python `PointMetrics` all pool through it.
 #[derive(Debug, Clone, Default)]
 pub struct PointPools {
-    keys: HugeVec<u32>,
-    tags: HugeVec<u8>,
+    /// The points, in parts: points are added to the last, and a pool appended brings its
+    /// own parts along, so that joining the workers' pools copies no point.
+    parts: Vec<Buckets>,
     /// How many points carry each tag.
     per_tag: [u64; 16],
 }
@@ -480,49 +482,50 @@ impl PointPools {
         });
     }
 
+    /// Points already tagged, `tags[k]` the tag of `keys[k]` (those tagged `NOT_EVALUATED`
+    /// left out, as [`PointPools::add`] leaves them).
+    pub fn add_tagged(&mut self, keys: &[u32], tags: &[u8]) {
+        assert_eq!(keys.len(), tags.len(), "a tag a key");
+        self.add_blocks(keys.len(), |r, k, t| {
+            k.copy_from_slice(&keys[r.clone()]);
+            t.copy_from_slice(&tags[r]);
+        });
+    }
+
     /// Pool `n` points a block at a time: `fill(range, keys, tags)` writes the key and tag of
     /// each point of the range (a point not evaluated is tagged `tag(side, NOT_EVALUATED)`,
     /// which is `NOT_EVALUATED`: all its bits are set) in a loop the compiler can vectorise,
-    /// then the evaluated ones are moved to the end of the buffers, each written there and the
-    /// end moved past it only if it is evaluated: no branch, one cursor in a register.
+    /// then the evaluated ones are moved to the front of the block, each written there and the
+    /// front moved past it only if it is evaluated (no branch, one cursor in a register), and
+    /// put in their buckets.
     #[inline(always)]
     fn add_blocks(&mut self, n: usize, mut fill: impl FnMut(Range<usize>, &mut [u32], &mut [u8])) {
         const BLOCK: usize = 2048;
         let (mut block_keys, mut block_tags) = ([0u32; BLOCK], [0u8; BLOCK]);
-        let start = self.keys.len();
-        let keys = &mut self.keys.spare(n)[..n];
-        let tags = &mut self.tags.spare(n)[..n];
-        let mut end = 0;
+        if self.parts.is_empty() {
+            self.parts.push(Buckets::default());
+        }
+        let last = self.parts.last_mut().expect("a part");
         for from in (0..n).step_by(BLOCK) {
             let m = BLOCK.min(n - from);
             let (bk, bt) = (&mut block_keys[..m], &mut block_tags[..m]);
             fill(from..from + m, bk, bt);
-            for (&k, &t) in bk.iter().zip(bt.iter()) {
-                keys[end] = k;
-                tags[end] = t;
+            let mut end = 0;
+            for i in 0..m {
+                let (k, t) = (bk[i], bt[i]);
+                bk[end] = k;
+                bt[end] = t;
                 end += usize::from(t != NOT_EVALUATED);
             }
+            last.extend(&bk[..end], &bt[..end]);
+            count_tags(&bt[..end], &mut self.per_tag);
         }
-        self.keys.commit(end);
-        self.tags.commit(end);
-        count_tags(&self.tags.as_slice()[start..], &mut self.per_tag);
     }
 
-    /// Each pooled point's key (`curve::key` of its score) and whether it is a positive, in
-    /// the order they were pooled.
-    pub fn points(&self) -> impl Iterator<Item = (u32, bool)> + '_ {
-        (self.keys.as_slice().iter().copied())
-            .zip(self.tags.as_slice().iter().map(|&t| curve::is_positive(t)))
-    }
-
-    /// Move another's points in (a pool is a multiset: the order of appends changes nothing).
+    /// Move another's points in, its buffers and not copies of them (a pool is a multiset:
+    /// the order of appends changes nothing).
     pub fn append(&mut self, other: PointPools) {
-        if self.keys.is_empty() {
-            *self = other; // a move, not a copy
-            return;
-        }
-        self.keys.extend_from_slice(other.keys.as_slice());
-        self.tags.extend_from_slice(other.tags.as_slice());
+        self.parts.extend(other.parts);
         for (a, b) in self.per_tag.iter_mut().zip(other.per_tag) {
             *a += b;
         }
@@ -532,8 +535,8 @@ impl PointPools {
     /// (the pool stays as it is: more points may be added afterwards).
     pub fn metrics(&self) -> (PointMetrics, Vec<RangeBin>) {
         let bins = RANGE_BINS.len();
-        let (keys, tags) = (self.keys.as_slice(), self.tags.as_slice());
-        let (pooled, bin_ap) = tagged_metrics(keys, tags, &self.per_tag, bins);
+        let parts: Vec<&Buckets> = self.parts.iter().collect();
+        let (pooled, bin_ap) = bucketed_metrics(&parts, &self.per_tag, bins);
         let range_ap = (0..bins)
             .zip(bin_ap)
             .map(|(b, ap)| RangeBin {
@@ -729,17 +732,11 @@ mod tests {
     use super::*;
 
     /// The pools' metrics are those of the evaluated points' keys gathered into plain runs by
-    /// bin and side: scans pooled three ways, one pool appended to another, past the sort's
-    /// bucketing threshold and the buffers' first growth (3.3 M points).
+    /// bin and side: scans pooled four ways, one pool appended to another, past the arena's
+    /// first growths (3.3 M points).
     #[test]
     fn pooled_points_score_as_their_runs_by_bin_and_side() {
-        let mut state = 0x9e37_79b9_7f4a_7c15u64;
-        let mut next = move || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            state
-        };
+        let mut next = crate::score::curve::tests::xorshift(0x9e37_79b9_7f4a_7c15);
         let (mut pos, mut neg) = (vec![Vec::new(); 5], vec![Vec::new(); 5]);
         let (mut a, mut b) = (PointPools::new(), PointPools::new());
         for scan in 0..13 {
@@ -770,10 +767,17 @@ mod tests {
                 }
             }
             let pool = if scan % 2 == 0 { &mut a } else { &mut b };
-            match scan % 3 {
+            match scan % 4 {
                 0 => pool.add_scan(&points, &labels, 2, &scores),
                 1 => pool.add_labelled(&bins, &labels, 2, &scores),
-                _ => pool.add(&bins, |k| labels[k].semantic() == 2, &scores),
+                2 => pool.add(&bins, |k| labels[k].semantic() == 2, &scores),
+                _ => {
+                    let keys: Vec<u32> = scores.iter().map(|&v| key(v)).collect();
+                    let tags: Vec<u8> = (0..n)
+                        .map(|k| tag(labels[k].semantic() == 2, bins[k]))
+                        .collect();
+                    pool.add_tagged(&keys, &tags);
+                }
             }
         }
         a.append(b);
