@@ -1,21 +1,23 @@
-//! A pool's tagged keys kept by bucket from the moment they are pooled: a key's top 12 bits
-//! pick one of 4 096 buckets, and its low 20 bits, above its 4-bit tag, go into the bucket's
+//! A pool's tagged keys kept by bucket from the moment they are pooled: a key's top 14 bits
+//! pick one of 16 384 buckets, and its low 18 bits, above its 4-bit tag, go into the bucket's
 //! own chunks of one arena, each chunk linked to the bucket's one before it. The curve's sort
-//! then takes the buckets in order, each gathered and sorted on its 20 bits. Pooled into one
+//! then takes the buckets in order, each gathered and sorted on its 18 bits. Pooled into one
 //! buffer and scattered into buckets afterwards, every point was written twice, each time
-//! into memory the system zeroes first: this holds a pool in half the memory.
+//! into memory the system zeroes first: this holds a pool in half the memory. (With 4 096
+//! buckets the busiest of rand's scores held 460 k values at 100 real scans, and their sort ran
+//! out of L2; with 65 536 the chunks were too small to gather quickly.)
 
 use super::huge_pages::HugeVec;
 
-const BUCKET_BITS: u32 = 12;
+const BUCKET_BITS: u32 = 14;
 const BUCKETS: usize = 1 << BUCKET_BITS;
 /// The key bits a bucket's values keep.
 const LOW_BITS: u32 = 32 - BUCKET_BITS;
 // The sort takes the kept bits in two passes of half of them.
 const _: () = assert!(LOW_BITS.is_multiple_of(2));
 /// Slots a chunk: the link to the bucket's chunk before it (its index + 1; 0 for none), then
-/// values. Keys spread over every bucket leave at most a chunk a bucket part-filled (16 MiB).
-const CHUNK: usize = 1024;
+/// values. Keys spread over every bucket leave at most a chunk a bucket part-filled (32 MiB).
+const CHUNK: usize = 512;
 
 /// Tagged keys by bucket (see the module).
 #[derive(Debug, Clone, Default)]
@@ -97,8 +99,8 @@ pub fn for_each_sorted_bucket(parts: &[&Buckets], mut f: impl FnMut(u64, &[u32])
     }
 }
 
-/// A bucket's values (20 key bits above a 4-bit tag) sorted on their key bits: two counting
-/// passes of 10 bits, through `tmp` and back (the order of the tags within a key does not
+/// A bucket's values (18 key bits above a 4-bit tag) sorted on their key bits: two counting
+/// passes of 9 bits, through `tmp` and back (the order of the tags within a key does not
 /// matter).
 fn sort_on_key_bits(values: &mut [u32], tmp: &mut Vec<u32>) {
     if values.len() <= 64 {

@@ -1,7 +1,7 @@
 //! Point-level metrics exactly as scikit-learn computes them (`roc_curve` with its default
 //! `drop_intermediate=True`, `auc`, `average_precision_score`), on float32 scores as the STU
-//! script casts them. A pooled point costs 4 bytes: the low 20 bits of its key above its tag (its
-//! side and range bin), in the bucket its top 12 bits pick (`buckets`).
+//! script casts them. A pooled point costs 4 bytes: the low 18 bits of its key above its tag (its
+//! side and range bin), in the bucket its top 14 bits pick (`buckets`).
 
 use serde::Serialize;
 
