@@ -9,8 +9,8 @@ use bytemuck::Pod;
 use memmap2::{Advice, MmapMut};
 
 /// A growable buffer of plain values, `len` of them in use: in an ordinary allocation while it
-/// is small (a pool of a few points, as a test or a Python caller may keep), then in an anonymous mapping of
-/// its own, asked for in huge pages before it is touched.
+/// is small (a pool of a few points, as a test or a Python caller may keep), then in an
+/// anonymous mapping of its own, asked for in huge pages before it is touched.
 pub struct HugeVec<T: Pod> {
     /// The values while they fit in [`HugeVec::SMALL_BYTES`], initialised up to its own length
     /// (the room after the values included).
@@ -52,9 +52,8 @@ impl<T: Pod> HugeVec<T> {
     /// The room for at least `n` more values after the ones in use (grown first if need be):
     /// what is written there is kept by [`HugeVec::commit`].
     pub fn spare(&mut self, n: usize) -> &mut [T] {
-        self.reserve(n);
         let len = self.len;
-        &mut self.room_mut()[len..]
+        &mut self.room_for(n)[len..]
     }
 
     /// Every value there is room for once there is room for `n` more: those in use, then the

@@ -445,19 +445,6 @@ impl PointPools {
         });
     }
 
-    /// As [`PointPools::add`], with the anomalies given by the labels (for bins worked out once
-    /// for several pools).
-    pub fn add_labelled(
-        &mut self,
-        bin: &[u8],
-        labels: &[Label],
-        anomaly_label: u16,
-        scores: &[f32],
-    ) {
-        let bin = &bin[..bin.len().min(labels.len())];
-        self.add(bin, |k| labels[k].semantic() == anomaly_label, scores);
-    }
-
     /// One scan's points with their labels and scores, each point's bin worked out as it is
     /// pooled (the loop `score` runs on every point of a scored scan: no bin vector, no
     /// per-point closure, no branch; the compiler runs it four points at a time).
@@ -732,7 +719,7 @@ mod tests {
     use super::*;
 
     /// The pools' metrics are those of the evaluated points' keys gathered into plain runs by
-    /// bin and side: scans pooled four ways, one pool appended to another, past the arena's
+    /// bin and side: scans pooled three ways, one pool appended to another, past the arena's
     /// first growths (3.3 M points).
     #[test]
     fn pooled_points_score_as_their_runs_by_bin_and_side() {
@@ -769,8 +756,7 @@ mod tests {
             let pool = if scan % 2 == 0 { &mut a } else { &mut b };
             match scan % 4 {
                 0 => pool.add_scan(&points, &labels, 2, &scores),
-                1 => pool.add_labelled(&bins, &labels, 2, &scores),
-                2 => pool.add(&bins, |k| labels[k].semantic() == 2, &scores),
+                1 | 2 => pool.add(&bins, |k| labels[k].semantic() == 2, &scores),
                 _ => {
                     let keys: Vec<u32> = scores.iter().map(|&v| key(v)).collect();
                     let tags: Vec<u8> = (0..n)
