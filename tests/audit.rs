@@ -208,7 +208,8 @@ fn no_trivial_rule_finds_the_objects_of_real_kitti_scans_by_value_or_order_but_p
         // The paper's range image re-projects each object point at its row's centre, between
         // the sensor's rings: a rule that reads the rings off the file finds them. So does it
         // find `raycast`'s (cast from where the sweep started, off the moving sensor's rings),
-        // and not `raycast-moving`'s, cast from where the sensor was (README).
+        // and not `raycast-moving`'s, cast from where the sensor was (docs/audit.md, "The
+        // ring-residual rule").
         let ring = detector(&report, "ring-residual");
         match mode {
             "range-image" => {

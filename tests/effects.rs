@@ -109,14 +109,14 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
         noise(&b, "real_median")
     );
     // Perfect surfaces before (a tenth of the real objects' roughness, range-matched), about
-    // the real objects' after: 0.67x here (7.4 against 11.2 mm; 1.15x on the README's 30
+    // the real objects' after: 0.67x here (7.4 against 11.2 mm; 1.15x on docs/audit.md's 30
     // scans, whose range bins weigh other cars).
     assert!(noise(&a, "inserted_median") < 0.2 * noise(&a, "real_median"));
     let ratio = noise(&b, "inserted_median") / noise(&b, "real_median");
     assert!((0.5..=1.5).contains(&ratio), "surface noise ratio {ratio}");
     // Against the real surfaces at the same range, the bound: 0.8-1.25x on the
-    // allowed ground the noise is read on, from 0.04x without effects (0.94x on the README's 30
-    // scans; 0.84x against every real label, vegetation's and terrain's roughness among them);
+    // allowed ground the noise is read on, from 0.04x without effects (0.94x on docs/audit.md's
+    // 30 scans; 0.84x against every real label, vegetation's and terrain's roughness among them);
     // and the ring residual to the moving sensor's rings, the bound too (0.95x there,
     // 0.91x on these 12: each object point lies off its ring as the ring's returns at its range
     // do; 0.82x and 0.79x with the rays' own elevations).
@@ -169,7 +169,7 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
     assert!(cue(&c, "return-rate", "auroc") < cue(&b, "return-rate", "auroc"));
     // Each ring takes a real ring's holes stretched over it: 0.66 here, where the real holes
     // at their size in firings (a car's windows, which seldom fit on a chair) gave 0.74-0.84
-    // on the README's 30 scans.
+    // on docs/audit.md's 30 scans.
     assert!(cue(&c, "return-rate", "auroc") <= 0.72);
     // ... and lie off their rings' beams as the real objects' returns do (the beams' fit is the
     // ground's): 0.73 here with `scan`'s, the scan's returns' at their range (the road's
@@ -179,7 +179,7 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
     assert!(cue(&c, "ring-residual", "auroc") <= 0.65);
     // Each object reads as one real object of its range and size does, so the medians of
     // these few objects wander more than one pooled share's did (0.81x here, 0.72x on the
-    // README's 30 scans).
+    // docs/audit.md's 30 scans).
     for k in ["zero-share", "intensity-cv"] {
         both(k);
         assert!(cue(&b, k, "auroc") > 0.9, "{k}");
@@ -219,7 +219,7 @@ fn objects_with_the_scans_range_noise_are_as_rough_as_real_ones_and_verify() {
             .unwrap();
     assert_eq!(ds["identity"]["sensor_effects"], "scan-objects");
     // The bar on the point rules: with the scan's effects no rule of one line finds
-    // the objects at AP above 2 %. Their AUROC: on the README's 30 scans every rule that reads
+    // the objects at AP above 2 %. Their AUROC: on docs/audit.md's 30 scans every rule that reads
     // geometry or beams is at 60 or below, and the two that read intensity values are not
     // (intensity-rarity 62.65, in 58.01-66.99 over resamples of the scans; intensity-step
     // 60.16): the paper's reflectivity table makes a bathtub 1.46x the scan's level, where its
@@ -356,7 +356,7 @@ fn range_image_objects_stray_in_azimuth_as_the_scans_returns_do() {
 
 /// `raycast` casts from where the sweep started, so its objects lie off the moving sensor's
 /// rings and a rule reading the rings off the file finds them (AP over 5 %, `tests/audit.rs`;
-/// 16 % on the README's 30 scans). With effects every mode puts its object points on their
+/// 16 % on docs/audit.md's 30 scans). With effects every mode puts its object points on their
 /// ring's beam as the sensor saw it, off it as the ring's returns at their range lie: the
 /// rule then reads them no better than the scan's own returns, in both raycast modes.
 #[test]
