@@ -206,18 +206,45 @@ impl Layer<'_> {
 /// share of the cell each covers, so cells took a grazing face's normal far more often than
 /// beams meet one (on the 30 real KITTI scans 13.8 % of the range image's object points had
 /// |cos| < 0.2 against 5.6 % in `raycast-moving`; 9.2 % shaded so). Its position stays on the
-/// cell's plane; a beam that misses the model (past its silhouette: 16 % of them there, where
-/// a surface turns away from the sensor) keeps the cell's normal.
+/// cell's plane. A beam that misses the model (past its silhouette: 16 % of them there) takes
+/// the face of the beam of its object nearest it in direction that hits (the first of them on
+/// a tie): its cell's face, a silhouette's, is as often one the sensor sees edge-on. Without a
+/// beam that hits, the cells' faces stay.
 fn shade_by_the_face_hit(beams: &mut ObjectBeams, mesh: &PreparedMesh, pose: &Pose) {
     let Some(mesh) = mesh.ray_mesh() else {
         return;
     };
     let frame = ModelFrame::new(pose);
-    for hit in beams.hits.iter_mut() {
-        if let Some((_, normal)) = frame.cast(mesh, [0.0; 3], hit.direction) {
-            hit.normal = normal;
+    let faces: Vec<Option<[f64; 3]>> = (beams.hits.iter())
+        .map(|h| frame.cast(mesh, [0.0; 3], h.direction).map(|(_, n)| n))
+        .collect();
+    let hitting: Vec<([f64; 3], [f64; 3])> = (beams.hits.iter().zip(&faces))
+        .filter_map(|(h, f)| f.map(|n| (h.direction, n)))
+        .collect();
+    for (hit, face) in beams.hits.iter_mut().zip(&faces) {
+        match face {
+            Some(n) => hit.normal = *n,
+            None => {
+                if let Some(n) = face_of_the_nearest_beam(&hitting, hit.direction) {
+                    hit.normal = n;
+                }
+            }
         }
     }
+}
+
+/// The face of the beam among `hitting` (direction, face) whose direction is nearest `d` (the
+/// largest dot product; the first on a tie), None if there is none.
+fn face_of_the_nearest_beam(hitting: &[([f64; 3], [f64; 3])], d: [f64; 3]) -> Option<[f64; 3]> {
+    let dot = |u: [f64; 3]| u[0] * d[0] + u[1] * d[1] + u[2] * d[2];
+    let mut best: Option<(f64, [f64; 3])> = None;
+    for &(u, n) in hitting {
+        let c = dot(u);
+        if best.is_none_or(|(b, _)| c > b) {
+            best = Some((c, n));
+        }
+    }
+    best.map(|(_, n)| n)
 }
 
 #[cfg(test)]
@@ -260,12 +287,43 @@ mod tests {
             rings: vec![0, 0],
             replaces: None,
         };
+        // Alone, a beam that misses keeps its cell's face.
+        let mut alone = ObjectBeams {
+            xyz: vec![beams.xyz[1]],
+            hits: vec![beams.hits[1]],
+            rings: vec![0],
+            replaces: None,
+        };
+        shade_by_the_face_hit(&mut alone, &mesh, &pose);
+        assert_eq!(alone.hits[0].normal, side, "no beam hits: the cell's face");
         shade_by_the_face_hit(&mut beams, &mesh, &pose);
         let n = beams.hits[0].normal;
         assert!(n[0].abs() > 0.999 && n[1].abs() < 1e-3, "front face: {n:?}");
         assert_eq!(
-            beams.hits[1].normal, side,
-            "a beam that misses keeps its cell's"
+            beams.hits[1].normal, n,
+            "a beam that misses takes the face of the beam nearest it that hits"
         );
+    }
+
+    /// A miss takes the face of the hitting beam nearest it in direction, the first on a tie.
+    #[test]
+    fn a_miss_takes_the_face_of_the_nearest_beam_that_hits() {
+        let unit = |p: [f64; 3]| {
+            let l = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+            p.map(|x| x / l)
+        };
+        let (a, b, c) = ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]);
+        let hitting = [
+            (unit([10.0, 1.0, 0.0]), a),
+            (unit([10.0, -0.5, 0.0]), b),
+            (unit([10.0, 0.5, 0.0]), c),
+        ];
+        let near = |d| face_of_the_nearest_beam(&hitting, unit(d));
+        assert_eq!(near([10.0, 0.9, 0.0]), Some(a));
+        assert_eq!(near([10.0, -2.0, 0.0]), Some(b));
+        assert_eq!(near([10.0, 0.6, 0.1]), Some(c));
+        // Halfway between b and c: equally near both, the first listed.
+        assert_eq!(near([10.0, 0.0, 0.0]), Some(b));
+        assert_eq!(face_of_the_nearest_beam(&[], unit([1.0, 0.0, 0.0])), None);
     }
 }
