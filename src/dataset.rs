@@ -61,7 +61,17 @@ pub struct RunIdentity {
     pub identity: DatasetIdentity,
     /// The N of `--shard K/N` (1 without sharding).
     pub shards: usize,
+    /// The source the generating build was made from ([`SOURCE_SHA256`]): a folder begun by
+    /// one build is not resumed by another, whose scans could differ though its version is the
+    /// same. Not in `dataset.json`, whose bytes stay those of the dataset. Absent (an older
+    /// tool's folder): empty, so it differs from every build's.
+    #[serde(default)]
+    pub source_sha256: String,
 }
+
+/// SHA-256 of this build's source (`src/`, `manifests/`, `reflectivity.toml`, `Cargo.toml`,
+/// `Cargo.lock`; `build.rs`).
+pub const SOURCE_SHA256: &str = env!("LIDAR_OOD_SOURCE_SHA256");
 
 impl RunIdentity {
     pub fn path(out: &Path) -> PathBuf {
@@ -83,6 +93,7 @@ impl RunIdentity {
             let mut v = serde_json::to_value(&r.identity).expect("serialises");
             let m = v.as_object_mut().expect("struct");
             m.insert("shards".into(), r.shards.into());
+            m.insert("source_sha256".into(), r.source_sha256.clone().into());
             // A field left out at its default is that default.
             m.entry("sensor_effects").or_insert("none".into());
             m.clone()
@@ -362,6 +373,7 @@ mod tests {
         let a = RunIdentity {
             identity: identity(),
             shards: 1,
+            source_sha256: "ab12".into(),
         };
         assert!(a.differences(&a).is_empty());
         let b = RunIdentity {
@@ -371,9 +383,13 @@ mod tests {
                 ..identity()
             },
             shards: 3,
+            source_sha256: "cd34".into(),
         };
         let d = a.differences(&b);
-        assert_eq!(d.len(), 3, "{d:?}");
+        assert_eq!(d.len(), 4, "{d:?}");
+        assert!(d
+            .iter()
+            .any(|l| l == "source_sha256: \"ab12\" in the folder, \"cd34\" in this run"));
         assert!(d
             .iter()
             .any(|l| l.starts_with("shards: 1 in the folder, 3 in this run")));

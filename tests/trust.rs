@@ -70,6 +70,49 @@ fn a_folder_is_only_resumed_by_the_run_that_made_it() {
     assert_eq!((ds.identity.split.as_str(), ds.identity.seed), ("multi", 2));
 }
 
+/// A folder another build of lidar-ood began (the same version, other source), or an older
+/// tool whose run.json has no source fingerprint: its scans may differ from this build's, so
+/// it is not resumed, and the message says why; the folder is untouched.
+#[test]
+fn a_folder_another_build_began_is_not_resumed() {
+    let dir = tempfile::tempdir().unwrap();
+    let (base, modelnet) = synthetic_inputs(dir.path(), 3);
+    let out = dir.path().join("out");
+    let mut limited = args(&base, &modelnet, &out, "single", "1");
+    limited.extend(["--limit", "3"]);
+    run_ok(&limited);
+    let run_json = out.join(".lidar-ood/run.json");
+    let mut recorded: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&run_json).unwrap()).unwrap();
+    assert_eq!(
+        recorded["source_sha256"],
+        lidar_ood::dataset::SOURCE_SHA256,
+        "the run records the source of the build that made it"
+    );
+    assert_eq!(lidar_ood::dataset::SOURCE_SHA256.len(), 64);
+    for other in [Some("0".repeat(64)), None] {
+        match &other {
+            Some(s) => recorded["source_sha256"] = s.as_str().into(),
+            None => {
+                recorded.as_object_mut().unwrap().remove("source_sha256");
+            }
+        }
+        std::fs::write(&run_json, serde_json::to_string_pretty(&recorded).unwrap()).unwrap();
+        let before = snapshot(&out);
+        let e = run_err(&limited);
+        assert!(
+            e.contains("source_sha256") && e.contains("another build of lidar-ood"),
+            "{e}"
+        );
+        assert!(e.contains("nothing was touched"), "{e}");
+        assert_eq!(snapshot(&out), before, "a refused run changed the folder");
+    }
+    // --force starts it over with this build.
+    let mut forced = limited.clone();
+    forced.push("--force");
+    assert!(run_ok(&forced).contains("3 generated, 0 resumed"));
+}
+
 #[test]
 fn a_folder_no_run_made_is_refused_even_with_force() {
     let dir = tempfile::tempdir().unwrap();

@@ -76,15 +76,22 @@ impl RunFolder {
             match RunIdentity::read(out)? {
                 Some(r) if r == *identity => return Ok(folder),
                 Some(r) if !force || forced => {
+                    let another_build = r.source_sha256 != identity.source_sha256;
                     return Err(Error::invalid(
                         out,
                         format!(
-                            "this folder holds another run ({}); nothing was touched. Use \
-                             another --out, the same options, or --force to start the folder \
-                             over",
-                            r.differences(identity).join("; ")
+                            "this folder holds another run ({}); nothing was touched. {}",
+                            r.differences(identity).join("; "),
+                            if another_build {
+                                "It was begun by another build of lidar-ood, whose scans may \
+                                 differ: finish it with that build, use another --out, or \
+                                 --force to start the folder over"
+                            } else {
+                                "Use another --out, the same options, or --force to start the \
+                                 folder over"
+                            }
                         ),
-                    ))
+                    ));
                 }
                 Some(_) => {
                     folder.remove_outputs()?;
@@ -375,6 +382,7 @@ mod tests {
                 limit: None,
             },
             shards: 4,
+            source_sha256: crate::dataset::SOURCE_SHA256.into(),
         }
     }
 

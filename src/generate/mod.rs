@@ -278,6 +278,7 @@ pub fn run_identity(opts: &Options) -> RunIdentity {
             limit: opts.limit,
         },
         shards: opts.shard.map_or(1, |s| s.count),
+        source_sha256: crate::dataset::SOURCE_SHA256.into(),
     }
 }
 
