@@ -251,6 +251,11 @@ fn face_of_the_nearest_beam(hitting: &[([f64; 3], [f64; 3])], d: [f64; 3]) -> Op
 mod tests {
     use super::*;
 
+    fn unit(p: [f64; 3]) -> [f64; 3] {
+        let l = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
+        p.map(|x| x / l)
+    }
+
     /// A cube 1 m a side, 10 m ahead: a beam at its front face is shaded by that face, though
     /// its cell held a side face's normal (as the nearest sample at an edge may be); a beam
     /// past its silhouette keeps the cell's.
@@ -270,10 +275,6 @@ mod tests {
             z: -1.0,
             yaw: 0.0,
             scale: 1.0,
-        };
-        let unit = |p: [f64; 3]| {
-            let l = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
-            p.map(|x| x / l)
         };
         let side = [0.0, 1.0, 0.0];
         let beam = |at: [f64; 3]| BeamHit {
@@ -308,10 +309,6 @@ mod tests {
     /// A miss takes the face of the hitting beam nearest it in direction, the first on a tie.
     #[test]
     fn a_miss_takes_the_face_of_the_nearest_beam_that_hits() {
-        let unit = |p: [f64; 3]| {
-            let l = (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt();
-            p.map(|x| x / l)
-        };
         let (a, b, c) = ([1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]);
         let hitting = [
             (unit([10.0, 1.0, 0.0]), a),
