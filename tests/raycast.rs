@@ -90,9 +90,11 @@ fn turns_of(points: &[Point]) -> Vec<usize> {
 ///
 /// For a base stored ring by ring, also the issue's independent invariant, read from the files
 /// alone: the output unfolds into the base's turns (object points written in their ring's
-/// turn), and every removed base point p has an object point of its own turn within 1.5 native
-/// steps of its azimuth, nearer than it and on the beam through it (vertically within what a
-/// laser 25 cm off the origin allows): no ring loses returns where the object emits none.
+/// turn), and every removed base point p has an object point of its own turn at its firing
+/// (within 0.3 native steps of its azimuth: a ray goes through the return it hides, and a
+/// ring's second firing in a cell lies half a step or more off the first), nearer than it and
+/// on the beam through it (vertically within what a laser 25 cm off the origin allows): no ring
+/// loses returns where the object emits none.
 ///
 /// `moving` (`raycast-moving`): azimuths and ranges seen from where the sensor was at each
 /// firing, when the sweep's motion explains the rings (the rays start there).
@@ -235,12 +237,12 @@ fn check_native_scan(base_scan: &Path, out: (&Path, &Path), anomaly: u16, moving
             };
             let covered = by_turn.get(&base_turns[i]).is_some_and(|objs| {
                 objs.iter()
-                    .any(|(a, r, q)| gap(*a) <= 1.5 * step && *r < r_p && on_beam(q, *r))
+                    .any(|(a, r, q)| gap(*a) <= 0.3 * step && *r < r_p && on_beam(q, *r))
             });
             assert!(
                 covered,
                 "{}: base point {i} (turn {}, azimuth {:.2}°, {:.2} m) removed, but no object \
-                 point of its turn lies within 1.5 steps of it, nearer: a hole in the ring",
+                 point of its turn lies at its firing (0.3 steps), nearer: a hole in the ring",
                 out.0.display(),
                 base_turns[i],
                 az(p),

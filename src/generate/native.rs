@@ -534,9 +534,24 @@ impl NativeLayer {
         }
     }
 
-    /// The real points in object-won cells (they are behind an object), ascending, and how
-    /// many each object removed; in a firing-order scan also the no-return slots objects took
-    /// (the beam now returns from the object).
+    /// Whether the object that won cell `c` hides the cell's real point `i`: the return its
+    /// ray went through (or, far off the beam, the cell's nearest), one return seen twice with
+    /// it, or the return of the ring's second firing in the cell where that firing's ray hit
+    /// the object in front of it too. A second firing whose ray missed the object, or met it
+    /// behind its return, keeps its return, as does a firing no ray was cast for: removed,
+    /// they left the ring a hole of one firing where the object emits nothing (135 of the
+    /// 62,525 returns removed at 240 real KITTI scans, `raycast-moving --sensor-effects scan`).
+    fn hides(&self, c: usize, i: u32, points: &[Point]) -> bool {
+        let nearest = self.scan_nearest[c];
+        let step = self.grid.rings[self.ring_of[i as usize] as usize].step;
+        i == nearest
+            || !two_firings_apart(points, nearest, i, step)
+            || (i == self.scan_second[c] && self.second_hit[c].is_some())
+    }
+
+    /// The real points object-won cells hide (`hides`), ascending, and how many each object
+    /// removed; in a firing-order scan also the no-return slots objects took (the beam now
+    /// returns from the object).
     pub fn occluded_scan_points(
         &self,
         index: &ScanIndex,
@@ -547,7 +562,11 @@ impl NativeLayer {
         let marked: &[bool; AZIMUTH_BUCKETS] = self.marked.as_slice().try_into().expect("sized");
         index.points_in(marked, |i| {
             let c = self.cell_of_point[i];
-            if c < NOT_YET && self.owner[c as usize] != 0 && !is_no_return(&points[i]) {
+            if c < NOT_YET
+                && self.owner[c as usize] != 0
+                && !is_no_return(&points[i])
+                && self.hides(c as usize, i as u32, points)
+            {
                 removed.push(i as u32);
                 per_object[self.owner[c as usize] as usize - 1] += 1;
             }
