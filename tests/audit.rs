@@ -56,6 +56,31 @@ fn plant_shortcuts(dataset: &Path) {
     }
 }
 
+/// Write every run of consecutive object points of each scan backwards: a sensor never writes
+/// its returns against the turn.
+fn plant_backward_runs(dataset: &Path) {
+    for line in lidar_ood::dataset::read_insertions(dataset).unwrap() {
+        let (seq, id) = line.sequence_and_id();
+        let dir = dataset.join("sequences").join(seq);
+        let (bin, label) = (
+            dir.join(format!("velodyne/{id}.bin")),
+            dir.join(format!("labels/{id}.label")),
+        );
+        let (mut points, mut labels) = read_labeled_scan(&bin, &label).unwrap();
+        let mut i = 0;
+        while i < points.len() {
+            let j = (i..points.len())
+                .find(|&k| labels[k].semantic() != 2)
+                .unwrap_or(points.len());
+            points[i..j].reverse();
+            labels[i..j].reverse();
+            i = j + 1;
+        }
+        write_scan(&bin, &points).unwrap();
+        write_labels(&label, &labels).unwrap();
+    }
+}
+
 /// Put the intensity of every point of `class`'s objects off the 0.01 grid, the other objects
 /// left as they are.
 fn plant_off_grid(dataset: &Path, class: &str) {
@@ -225,6 +250,13 @@ fn no_trivial_rule_finds_the_objects_of_real_kitti_scans_by_value_or_order_but_p
                 assert!(num(ring, "ap") <= 2.0, "{mode}: {ring}");
                 assert!(num(ring, "auroc") <= 70.0, "{mode}: {ring}");
             }
+        }
+        // Written backwards, run by run, object points step back along their turns.
+        if mode == "raycast-moving" {
+            plant_backward_runs(&out);
+            let planted = audit_json(&out, &[]);
+            let order = detector(&planted, "firing-order");
+            assert!(num(order, "auroc") > 90.0, "{order}");
         }
         if mode == "raycast" {
             // Class by class: an artifact planted on one class is found in that class alone.

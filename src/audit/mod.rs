@@ -19,12 +19,14 @@ pub mod objects;
 
 use std::collections::HashMap;
 use std::path::Path;
+use std::sync::OnceLock;
 
 use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::error::Result;
 use crate::io::{read_labeled_scan, write_atomic_hashed, Label, Point};
+use crate::rings::SweepMotion;
 use crate::score::curve::PointMetrics;
 use crate::score::curve::{is_positive, key, tag};
 use crate::score::{evaluated_bins, stu_range, Dataset, PointPools, Protocol};
@@ -33,7 +35,44 @@ use crate::score::{evaluated_bins, stu_range, Dataset, PointPools, Protocol};
 pub struct Detector {
     pub name: &'static str,
     pub rule: &'static str,
-    score: fn(&[Point]) -> Vec<f32>,
+    score: Rule,
+}
+
+/// What a rule reads of a scan.
+#[derive(Clone, Copy)]
+enum Rule {
+    /// Its points alone.
+    Points(fn(&[Point]) -> Vec<f32>),
+    /// Its points and the sweep's motion read off them (`ScanMotion`).
+    WithMotion(fn(&[Point], &ScanMotion) -> Vec<f32>),
+}
+
+impl Rule {
+    fn score(self, points: &[Point], motion: &ScanMotion) -> Vec<f32> {
+        match self {
+            Rule::Points(f) => f(points),
+            Rule::WithMotion(f) => f(points, motion),
+        }
+    }
+}
+
+/// The sweep's motion as a method would read it from one scan's file alone (the rings of its
+/// point order, `rings::sweep_motion`), where it explains the rings: fitted once per scan
+/// (about 30 ms) for every rule that reads it, each rule being its own pass over the scans.
+struct ScanMotion<'a> {
+    points: &'a [Point],
+    fitted: &'a OnceLock<Option<SweepMotion>>,
+}
+
+impl ScanMotion<'_> {
+    fn get(&self) -> Option<&SweepMotion> {
+        self.fitted
+            .get_or_init(|| {
+                let sensor = crate::rings::estimate(self.points).ok()?;
+                crate::rings::sweep_motion(self.points, &sensor).filter(|m| m.explains_the_rings())
+            })
+            .as_ref()
+    }
 }
 
 /// The detectors `audit` runs, each of one line of thought.
@@ -42,62 +81,69 @@ pub fn detectors() -> Vec<Detector> {
         Detector {
             name: "intensity-rarity",
             rule: "1 / how many points of the scan share this exact intensity value",
-            score: intensity_rarity,
+            score: Rule::Points(intensity_rarity),
         },
         Detector {
             name: "file-position",
             rule: "position in the file / its length",
-            score: file_position,
+            score: Rule::Points(file_position),
         },
         Detector {
             name: "azimuth-gap-regularity",
             rule: "-| gap to the next point's azimuth - gap from the previous one | (file order)",
-            score: azimuth_gap_regularity,
+            score: Rule::Points(azimuth_gap_regularity),
         },
         Detector {
             name: "half-step",
             rule: "no file-order neighbour half a step away in azimuth (0.3-0.7 of the scan's \
                    median gap): real rings fire at half steps now and then",
-            score: no_half_step,
+            score: Rule::Points(no_half_step),
         },
         Detector {
             name: "step-and-a-half",
             rule: "a file-order neighbour a step and a half away in azimuth (1.3-1.7 of the \
                    scan's median gap): real rings almost never show one",
-            score: step_and_a_half,
+            score: Rule::Points(step_and_a_half),
         },
         Detector {
             name: "smoothness",
             rule: "-distance from the chord of its two file-order neighbours",
-            score: smoothness,
+            score: Rule::Points(smoothness),
         },
         Detector {
             name: "zero-intensity",
             rule: "intensity is not exactly 0",
-            score: nonzero_intensity,
+            score: Rule::Points(nonzero_intensity),
         },
         Detector {
             name: "intensity-for-range",
             rule: "| intensity - the scan's median intensity at that range (1 m bins) |",
-            score: intensity_for_range,
+            score: Rule::Points(intensity_for_range),
         },
         Detector {
             name: "low-elevation",
             rule: "-elevation angle: geometry, not an artifact (objects stand on the ground, \
                    where the lower beams look); the floor for file position",
-            score: low_elevation,
+            score: Rule::Points(low_elevation),
         },
         Detector {
             name: "ring-residual",
             rule: "|elevation - the nearest of the rings read off the file| (its point order, \
                    the sweep's motion): how far off the sensor's beams a point lies",
-            score: ring_residual,
+            score: Rule::WithMotion(ring_residual),
+        },
+        Detector {
+            name: "firing-order",
+            rule: "a file-order neighbour a quarter step or more back along the turn, in the \
+                   azimuth the sensor fired at (seen from where it was, the sweep's motion): \
+                   a sensor writes its returns as it fires them",
+            score: Rule::WithMotion(steps_back_in_firing_order),
         },
         Detector {
             name: "intensity-step",
             rule: "distance of the intensity from the nearest multiple of the smallest step \
                    between the values holding 90 % of the scan's points",
-            score: intensity_off_step,
+            score: Rule::Points(intensity_off_step),
         },
     ]
 }
@@ -209,23 +255,61 @@ fn low_elevation(points: &[Point]) -> Vec<f32> {
         .collect()
 }
 
-fn ring_residual(points: &[Point]) -> Vec<f32> {
-    // The rings as a method would read them from the file alone; a scan whose rings cannot be
-    // read gives every point the same score.
-    let Ok(sensor) = crate::rings::estimate(points) else {
-        return vec![0.0; points.len()];
+fn ring_residual(points: &[Point], motion: &ScanMotion) -> Vec<f32> {
+    // The rings as a method would read them from the file alone, seen from where the sensor
+    // was where the sweep's motion explains them; a scan whose rings cannot be read gives
+    // every point the same score.
+    let still = match motion.get() {
+        Some(_) => None,
+        None => match crate::rings::estimate(points) {
+            Ok(s) => Some(s),
+            Err(_) => return vec![0.0; points.len()],
+        },
     };
-    let motion = crate::rings::sweep_motion(points, &sensor).filter(|m| m.explains_the_rings());
     points
         .iter()
         .map(|p| {
-            let r = match &motion {
-                Some(m) => m.residual_deg(p),
-                None => sensor.residual_deg(p),
+            let r = match (motion.get(), &still) {
+                (Some(m), _) => m.residual_deg(p),
+                (None, Some(s)) => s.residual_deg(p),
+                (None, None) => f64::NAN,
             };
             // A no-return at the origin has no elevation.
             if r.is_finite() {
                 r as f32
+            } else {
+                0.0
+            }
+        })
+        .collect()
+}
+
+fn steps_back_in_firing_order(points: &[Point], motion: &ScanMotion) -> Vec<f32> {
+    // Without the motion, the azimuths seen from the frame's origin.
+    let fired: Vec<f64> = match motion.get() {
+        Some(m) => points
+            .iter()
+            .map(|p| azimuth(&m.seen_from_sensor(p)))
+            .collect(),
+        None => points.iter().map(azimuth).collect(),
+    };
+    // The turn's own direction and step: the median of the steps within a few degrees (a
+    // step across a ring's seam is a new turn, not a step back).
+    let near = 5f64.to_radians();
+    let steps: Vec<f64> = fired.windows(2).map(|w| step(w[0], w[1])).collect();
+    let mut within: Vec<f64> = steps.iter().copied().filter(|d| d.abs() < near).collect();
+    if within.is_empty() {
+        return vec![0.0; points.len()];
+    }
+    let mid = within.len() / 2;
+    let direction = *within.select_nth_unstable_by(mid, f64::total_cmp).1;
+    let back = |d: f64| d.abs() < near && d * direction.signum() < -0.25 * direction.abs();
+    (0..points.len())
+        .map(|i| {
+            let stepped_back =
+                (i > 0 && back(steps[i - 1])) || steps.get(i).is_some_and(|&d| back(d));
+            if stepped_back {
+                1.0
             } else {
                 0.0
             }
@@ -553,8 +637,10 @@ fn every_rule(
 ) -> Result<(Vec<DetectorResult>, usize, f64)> {
     let (mut scans_scored, mut chance_ap) = (0, 0.0);
     let mut results = Vec::new();
+    let motions: Vec<OnceLock<Option<SweepMotion>>> =
+        ds.scans.iter().map(|_| OnceLock::new()).collect();
     for d in detectors() {
-        let (result, scored, chance) = audit_one(ds, &d, predictions, classes, &relabel)?;
+        let (result, scored, chance) = audit_one(ds, &d, predictions, classes, &relabel, &motions)?;
         (scans_scored, chance_ap) = (scored, chance);
         results.push(result);
     }
@@ -579,15 +665,18 @@ fn audit_one(
     predictions: Option<&Path>,
     classes: Option<&InsertedClasses>,
     relabel: impl Fn(&mut [Label]) + Sync,
+    motions: &[OnceLock<Option<SweepMotion>>],
 ) -> Result<(DetectorResult, usize, f64)> {
     let unlisted = classes.map_or(0, |c| c.groups() - 1);
-    let per_scan: Vec<Option<ScoredScan>> = ds
-        .scans
-        .par_iter()
-        .map(|s| -> Result<Option<ScoredScan>> {
+    let per_scan: Vec<Option<ScoredScan>> = (ds.scans.par_iter().zip(motions))
+        .map(|(s, fitted)| -> Result<Option<ScoredScan>> {
             let (points, mut labels) = read_labeled_scan(&s.scan, &s.labels)?;
             relabel(&mut labels);
-            let sc = (d.score)(&points);
+            let motion = ScanMotion {
+                points: &points,
+                fitted,
+            };
+            let sc = d.score.score(&points, &motion);
             if let Some(dir) = predictions {
                 let p = dir
                     .join(d.name)
