@@ -8,7 +8,7 @@ mod common;
 use std::path::Path;
 
 use common::*;
-use lidar_ood::io::{read_labeled_scan, write_labels, write_scan};
+use lidar_ood::io::{read_labeled_scan, write_labels, write_scan, Label, Point};
 use serde_json::Value;
 
 fn detector<'a>(report: &'a Value, name: &str) -> &'a Value {
@@ -27,9 +27,8 @@ fn num(v: &Value, key: &str) -> f64 {
 /// Added to an intensity on the 0.01 grid, it puts it off the grid.
 const OFF_GRID: f32 = 0.001_234_5;
 
-/// Move every anomaly point of each scan to the end of its file, object by object, and put its
-/// intensity off the 0.01 grid: the dataset as the generator wrote it before this issue.
-fn plant_shortcuts(dataset: &Path) {
+/// Rewrite each scan `insertions.jsonl` lists with `f`, its points and labels in file order.
+fn rewrite_scans(dataset: &Path, f: impl Fn(&mut Vec<Point>, &mut Vec<Label>)) {
     for line in lidar_ood::dataset::read_insertions(dataset).unwrap() {
         let (seq, id) = line.sequence_and_id();
         let dir = dataset.join("sequences").join(seq);
@@ -37,10 +36,20 @@ fn plant_shortcuts(dataset: &Path) {
             dir.join(format!("velodyne/{id}.bin")),
             dir.join(format!("labels/{id}.label")),
         );
-        let (points, labels) = read_labeled_scan(&bin, &label).unwrap();
+        let (mut points, mut labels) = read_labeled_scan(&bin, &label).unwrap();
+        f(&mut points, &mut labels);
+        write_scan(&bin, &points).unwrap();
+        write_labels(&label, &labels).unwrap();
+    }
+}
+
+/// Move every anomaly point of each scan to the end of its file, object by object, and put its
+/// intensity off the 0.01 grid: the dataset as the generator wrote it before this issue.
+fn plant_shortcuts(dataset: &Path) {
+    rewrite_scans(dataset, |points, labels| {
         let (mut p, mut l) = (Vec::new(), Vec::new());
         let (mut op, mut ol) = (Vec::new(), Vec::new());
-        for (q, m) in points.into_iter().zip(labels) {
+        for (q, m) in points.drain(..).zip(labels.drain(..)) {
             if m.semantic() == 2 {
                 op.push([q[0], q[1], q[2], q[3] + OFF_GRID]);
                 ol.push(m);
@@ -51,22 +60,14 @@ fn plant_shortcuts(dataset: &Path) {
         }
         p.extend(op);
         l.extend(ol);
-        write_scan(&bin, &p).unwrap();
-        write_labels(&label, &l).unwrap();
-    }
+        (*points, *labels) = (p, l);
+    });
 }
 
 /// Write every run of consecutive object points of each scan backwards: a sensor never writes
 /// its returns against the turn.
 fn plant_backward_runs(dataset: &Path) {
-    for line in lidar_ood::dataset::read_insertions(dataset).unwrap() {
-        let (seq, id) = line.sequence_and_id();
-        let dir = dataset.join("sequences").join(seq);
-        let (bin, label) = (
-            dir.join(format!("velodyne/{id}.bin")),
-            dir.join(format!("labels/{id}.label")),
-        );
-        let (mut points, mut labels) = read_labeled_scan(&bin, &label).unwrap();
+    rewrite_scans(dataset, |points, labels| {
         let mut i = 0;
         while i < points.len() {
             let j = (i..points.len())
@@ -76,9 +77,7 @@ fn plant_backward_runs(dataset: &Path) {
             labels[i..j].reverse();
             i = j + 1;
         }
-        write_scan(&bin, &points).unwrap();
-        write_labels(&label, &labels).unwrap();
-    }
+    });
 }
 
 /// Put the intensity of every point of `class`'s objects off the 0.01 grid, the other objects
@@ -251,8 +250,13 @@ fn no_trivial_rule_finds_the_objects_of_real_kitti_scans_by_value_or_order_but_p
                 assert!(num(ring, "auroc") <= 70.0, "{mode}: {ring}");
             }
         }
-        // Written backwards, run by run, object points step back along their turns.
+        // Written as the sensor fired them: no object point steps back along its turn more
+        // often than a real one, seen from where the sensor was; written backwards, run by
+        // run, they all do.
         if mode == "raycast-moving" {
+            let order = detector(&report, "firing-order");
+            assert!(num(order, "auroc") <= 55.0, "{order}");
+            assert!(num(order, "ap") <= chance + 0.2, "{order}");
             plant_backward_runs(&out);
             let planted = audit_json(&out, &[]);
             let order = detector(&planted, "firing-order");

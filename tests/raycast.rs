@@ -642,6 +642,53 @@ fn move_sensor(bin: &Path, start: [f64; 2], per_turn: [f64; 2]) {
     lidar_ood::io::write_scan(bin, &moved).unwrap();
 }
 
+/// Along each turn of a scan taken by a sensor moving from `start` by `per_turn` over its turn
+/// from the back (`move_sensor`), every step from or to an object point, in the order the file
+/// stores them, goes forward in the azimuth the sensor fired at (worked out here from the
+/// motion the test gave it, not from the generator's fit): the sensor writes its returns as it
+/// fires them, and seen from the frame's origin a near object point can lie a step or more
+/// behind the far return fired after it. The number of such steps.
+fn assert_written_in_firing_order(out: &Path, start: [f64; 2], per_turn: [f64; 2]) -> usize {
+    let firing_deg = |p: &Point| {
+        let (x, y) = (p[0] as f64, p[1] as f64);
+        let mut a = y.atan2(x);
+        for _ in 0..4 {
+            let t = (a.to_degrees() + 180.0).rem_euclid(360.0) / 360.0;
+            a = (y - start[1] - t * per_turn[1]).atan2(x - start[0] - t * per_turn[0]);
+        }
+        a.to_degrees()
+    };
+    let step = 360.0 / 2048.0;
+    let mut steps = 0;
+    for bin in walk_bins(out) {
+        let label = bin
+            .to_string_lossy()
+            .replace("velodyne", "labels")
+            .replace(".bin", ".label");
+        let (points, labels) = read_labeled_scan(&bin, Path::new(&label)).unwrap();
+        let turns = turns_of(&points);
+        for i in 1..points.len() {
+            let objects = [i - 1, i].map(|k| labels[k].semantic() == 2);
+            if turns[i] != turns[i - 1] || !objects.contains(&true) {
+                continue;
+            }
+            let d = (firing_deg(&points[i]) - firing_deg(&points[i - 1]) + 180.0).rem_euclid(360.0)
+                - 180.0;
+            assert!(
+                d > -0.25 * step,
+                "{}: points {} and {i} (objects: {objects:?}) step back {:.3}° in firing \
+                 azimuth along turn {}",
+                bin.display(),
+                i - 1,
+                -d,
+                turns[i]
+            );
+            steps += 1;
+        }
+    }
+    steps
+}
+
 /// A synthetic base taken by a moving sensor (0.61 m over each turn; the real SemanticKITTI
 /// sweeps move 0.81 m): `raycast-moving` casts from where the sensor was, so its objects lie on
 /// the moving sensor's beams as the real points do, on any thread count; `raycast` casts from
@@ -674,6 +721,7 @@ fn raycast_moving_objects_follow_the_beams_of_a_moving_sensor() {
     assert_follows_the_moving_beams(moving, "synthetic moving sensor, raycast-moving");
     let out = dir.path().join("raycast-moving-1");
     assert_eq!(check_native_dataset(&base, &out, 2), moving.object_points);
+    assert!(assert_written_in_firing_order(&out, [-0.3, 0.05], [0.6, -0.1]) > 1000);
     assert_eq!(sums, &by_mode[&("raycast-moving", "2")].1, "threads");
     // Pinned: a change to the moving mode's bytes must be deliberate.
     assert_golden("generate-synthetic-multi-raycast-moving.sha256sums", sums);

@@ -12,7 +12,7 @@
 //! the paper's layout, after the scan's.
 
 use crate::io::Point;
-use crate::rings::{turn_progress, RingSource};
+use crate::rings::{turn_progress, RingSource, SweepMotion};
 
 /// Where one object point is written: before base point `before` (the base's length: at the
 /// end), as point `index` of object `object`.
@@ -41,12 +41,21 @@ pub struct ObjectOrder<'a> {
 
 /// Every object point's slot, sorted by where it is written. Without rings, or in an order
 /// this stage does not write into, every object point goes at the end, object by object.
+///
+/// With the sweep's `motion`, points are placed along their ring as the sensor fired them
+/// (`SweepMotion::seen_from_sensor`): a motion-compensated scan keeps its firing order, and
+/// seen from the frame's origin a near return can lie a step or two behind the far one fired
+/// after it (on the real KITTI scan 00/000000, 332 of its ring neighbours step back in azimuth
+/// from the origin, at depth steps, 16 as the sensor saw them). Ordered from the origin, an
+/// object's last point along a ring was written after the scan's next return at every such step.
 pub fn object_slots(
     rings: Option<StoredRings>,
+    motion: Option<&SweepMotion>,
     base: &[Point],
     objects: &[ObjectOrder],
 ) -> Vec<Slot> {
     let runs = rings.and_then(|r| ring_runs(r, base.len()));
+    let seen = |p: &Point| motion.map_or(*p, |m| m.seen_from_sensor(p));
     // (where, the run it belongs to, how far along it): at the boundary of two runs both may
     // write before the same base point, the earlier run's first.
     let mut keyed: Vec<(u32, usize, f64, Slot)> = Vec::new();
@@ -65,8 +74,9 @@ pub fn object_slots(
                 (Some(replaced), _) => (replaced[j] as usize, 0, 0.0),
                 (None, Some((source, run))) => {
                     let along = Along::of(*source, base, &run);
-                    let key = along.key(p);
-                    let at = run.start + base[run.clone()].partition_point(|q| along.key(q) <= key);
+                    let key = along.key(&seen(p));
+                    let at = run.start
+                        + base[run.clone()].partition_point(|q| along.key(&seen(q)) <= key);
                     (at, run.start, key)
                 }
                 (None, None) => (base.len(), base.len(), 0.0),
@@ -187,6 +197,7 @@ mod tests {
         let o1 = [at(352.0, 5.0), at(3.0, 5.0)];
         let slots = object_slots(
             Some(rings),
+            None,
             &base,
             &[order(&o0, &[1, 1, 1]), order(&o1, &[0, 0])],
         );
@@ -203,6 +214,7 @@ mod tests {
         // No rings, or firings: at the end, object by object.
         let end = object_slots(
             None,
+            None,
             &base,
             &[order(&o0[..2], &[1, 1]), order(&o1, &[0, 0])],
         );
@@ -213,7 +225,7 @@ mod tests {
             source: RingSource::FiringOrder,
         };
         assert!(
-            object_slots(Some(firing), &base, &[order(&o0[..2], &[1, 1])])
+            object_slots(Some(firing), None, &base, &[order(&o0[..2], &[1, 1])])
                 .iter()
                 .all(|s| s.before == 140)
         );
@@ -224,11 +236,42 @@ mod tests {
             rings: &[1, 1],
             replaces: Some(&replaced),
         };
-        let got: Vec<(u32, u32)> = object_slots(Some(firing), &base, &[o])
+        let got: Vec<(u32, u32)> = object_slots(Some(firing), None, &base, &[o])
             .iter()
             .map(|s| (s.before, s.index))
             .collect();
         assert_eq!(got, vec![(3, 1), (17, 0)]);
+    }
+
+    /// A sensor 1 m to the right of the frame's origin fires a ring at 20°, 21°, ... 340°,
+    /// returns 20 m out; an object point 5 m out at its firing 30.5° is written between the
+    /// firings of 30° and 31°, though from the origin it lies between the returns of 22° and
+    /// 23°.
+    #[test]
+    fn with_the_sweeps_motion_object_points_go_where_the_sensor_fired_them() {
+        let motion = SweepMotion {
+            cut_deg: 180.0,
+            start_m: [0.0, -1.0],
+            per_turn_m: [0.0, 0.0],
+            residual_deg: 0.0,
+            static_residual_deg: 0.0,
+            rings: Vec::new(),
+        };
+        let fired = |az_deg: f64, r: f32| {
+            let p = at(az_deg, r);
+            [p[0], p[1] - 1.0, p[2], p[3]]
+        };
+        let base: Vec<Point> = (0..=320).map(|k| fired(20.0 + k as f64, 20.0)).collect();
+        let ring_of = vec![0u16; base.len()];
+        let rings = StoredRings {
+            ring_of: &ring_of,
+            source: RingSource::PointOrder,
+        };
+        let o = [fired(30.5, 5.0)];
+        let before =
+            |motion| object_slots(Some(rings), motion, &base, &[order(&o, &[0])])[0].before;
+        assert_eq!(before(Some(&motion)), 11);
+        assert_eq!(before(None), 3);
     }
 
     #[test]
@@ -241,7 +284,7 @@ mod tests {
             source: RingSource::TagGrid,
         };
         let o = [at(92.0, 4.0), at(-10.0, 4.0)];
-        let slots = object_slots(Some(rings), &base, &[order(&o, &[0, 0])]);
+        let slots = object_slots(Some(rings), None, &base, &[order(&o, &[0, 0])]);
         // 92° comes after 95° (index 1), before 90° (index 2); -10° after -10° (index 22).
         assert_eq!(slots[0].before, 2);
         assert_eq!(slots[1].before, 23);

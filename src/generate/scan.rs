@@ -121,6 +121,9 @@ pub struct Workspace {
     firing: Option<FiringSlots>,
     /// The scan's sensor effects, with `--sensor-effects scan`.
     effects: Option<ScanEffects>,
+    /// The sweep's motion, where the run fits it (with effects, and in `raycast-moving`) and it
+    /// explains the rings: the sensor wrote its returns in the order it fired them.
+    motion: Option<rings::SweepMotion>,
     /// The placed vertices of the proposal being checked.
     placed: Vec<[f64; 3]>,
     /// The range image's surface sampling buffers.
@@ -162,7 +165,7 @@ pub fn generate_scan(
                 replaces: o.replaces.as_deref(),
             })
             .collect();
-        object_slots(layer.stored_rings(), scan.points, &objects)
+        object_slots(layer.stored_rings(), scan.motion, scan.points, &objects)
     };
     // label (§6): the anomaly label and a fresh instance id per object.
     let shaded = shaded.into_iter().map(|o| o.points).collect();
@@ -185,6 +188,8 @@ struct IndexedScan<'s> {
     index: &'s ScanIndex,
     /// The sensor's imperfections, as the scan shows them (`--sensor-effects scan`).
     effects: Option<&'s ScanEffects>,
+    /// The sweep's motion, when the run fitted it and it explains the rings.
+    motion: Option<&'s rings::SweepMotion>,
 }
 
 impl Workspace {
@@ -200,6 +205,7 @@ impl Workspace {
     ) -> Result<(IndexedScan<'s>, Layer<'s>, &'s mut Vec<[f64; 3]>)> {
         self.index.rebuild(points, labels, ctx.surfaces, ctx.rules);
         self.effects = None;
+        self.motion = None;
         let wanted = !ctx.sensor_effects.is_none();
         let on_objects = ctx.sensor_effects == SensorEffects::ScanObjects;
         // The effects are read off the scan itself, ring by ring (range noise on its ground).
@@ -247,7 +253,9 @@ impl Workspace {
                 // of the rings they are written in (a firing-order scan's already take its
                 // firings' beams).
                 if let (Some(e), Some(s), None) = (&mut self.effects, &self.sensor, &self.firing) {
-                    e.on_rings = Some(on_rings(e, s, rings::sweep_motion(points, s)));
+                    let motion = rings::sweep_motion(points, s);
+                    self.motion = motion.clone().filter(|m| m.explains_the_rings());
+                    e.on_rings = Some(on_rings(e, s, motion));
                 }
                 let layer = self.range_image.as_mut().expect("just made");
                 layer.reset(self.firing.is_some());
@@ -273,6 +281,7 @@ impl Workspace {
                 let motion = (moving || off_beams)
                     .then(|| rings::sweep_motion(points, &sensor))
                     .flatten();
+                self.motion = motion.clone().filter(|m| m.explains_the_rings());
                 if let Some(e) = self.effects.as_mut().filter(|_| off_beams) {
                     e.on_rings = Some(on_rings(e, &sensor, motion.clone()));
                 }
@@ -290,6 +299,7 @@ impl Workspace {
             points,
             index: &self.index,
             effects: self.effects.as_ref(),
+            motion: self.motion.as_ref(),
         };
         Ok((scan, layer, &mut self.placed))
     }
