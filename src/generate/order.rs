@@ -47,7 +47,8 @@ pub struct ObjectOrder<'a> {
 /// seen from the frame's origin a near return can lie a step or two behind the far one fired
 /// after it (on the real KITTI scan 00/000000, 332 of its ring neighbours step back in azimuth
 /// from the origin, at depth steps, 16 as the sensor saw them). Ordered from the origin, an
-/// object's last point along a ring was written after the scan's next return at every such step.
+/// object's edge along a ring could be written after the scan's next firing there, which the
+/// audit's `firing-order` rule reads.
 pub fn object_slots(
     rings: Option<StoredRings>,
     motion: Option<&SweepMotion>,
