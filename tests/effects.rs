@@ -374,3 +374,70 @@ fn raycast_objects_lie_off_the_rings_as_the_scans_returns_do_with_effects() {
         assert!(rule["auroc"].as_f64().unwrap() <= 56.0, "{mode}: {rule}");
     }
 }
+
+/// With effects, `range-image` fires the object's cells ring by ring, each cell by the rings
+/// whose returns it hides: every real return an object removed has an object point of its own
+/// ring within two native steps, read from the files alone (the output unfolded into its turns
+/// here; a lost firing's return stays removed, so a few may lack one). With a ring a cell, the
+/// rings no image row fell to emitted nothing where the object hid their returns (17 % of the
+/// removed returns on the README's 240 real KITTI scans).
+#[test]
+fn range_image_objects_return_on_every_ring_they_hide_with_effects() {
+    let Some(real) = real_data() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let manifest = real_class_manifest(dir.path(), 1.0);
+    let scans_dir = real.join("semantickitti/sequences/00/velodyne");
+    let (mut removed, mut lacking) = (0usize, 0usize);
+    for seed in 1..=6 {
+        let out = dir.path().join(format!("ri-{seed}"));
+        let seed = seed.to_string();
+        let args = [
+            "--sampling",
+            "range-image",
+            "--sensor-effects",
+            "scan",
+            "--seed",
+            &seed,
+        ];
+        generate_real(&manifest, &real, "multi", &out, &args);
+        for line in lidar_ood::dataset::read_insertions(&out).unwrap() {
+            let (seq, id) = line.sequence_and_id();
+            let base = lidar_ood::io::read_scan(&scans_dir.join(format!("{id}.bin"))).unwrap();
+            let seq_dir = out.join("sequences").join(seq);
+            let (points, labels) = lidar_ood::io::read_labeled_scan(
+                &seq_dir.join(format!("velodyne/{id}.bin")),
+                &seq_dir.join(format!("labels/{id}.label")),
+            )
+            .unwrap();
+            let (base_turns, out_turns) = (turns_of(&base), turns_of(&points));
+            assert_eq!(base_turns.last(), out_turns.last(), "{id}: turns");
+            let az = |p: &[f32; 4]| (p[1] as f64).atan2(p[0] as f64).to_degrees();
+            let mut objects: std::collections::BTreeMap<usize, Vec<f64>> = Default::default();
+            let mut kept = std::collections::BTreeSet::new();
+            for (k, (p, l)) in points.iter().zip(&labels).enumerate() {
+                if l.semantic() == 2 {
+                    objects.entry(out_turns[k]).or_default().push(az(p));
+                } else {
+                    kept.insert(p.map(f32::to_bits));
+                }
+            }
+            let step = 360.0 / 2010.0;
+            for (i, p) in base.iter().enumerate() {
+                if kept.contains(&p.map(f32::to_bits)) {
+                    continue;
+                }
+                removed += 1;
+                let near = objects.get(&base_turns[i]).is_some_and(|a| {
+                    a.iter().any(|&b| {
+                        let d = (b - az(p)).rem_euclid(360.0);
+                        d.min(360.0 - d) <= 2.0 * step
+                    })
+                });
+                lacking += usize::from(!near);
+            }
+        }
+    }
+    eprintln!("{lacking} of {removed} removed returns without an object point of their ring near");
+    assert!(removed > 500, "{removed} removed");
+    assert!(lacking * 200 <= removed, "{lacking} of {removed}");
+}

@@ -62,27 +62,6 @@ fn synthetic_base(root: &Path, sensor: &str, scans: usize) -> PathBuf {
     base
 }
 
-/// Turns of a scan stored ring by ring (KITTI), unfolded here without the generator's code: a
-/// point starts a new turn where its azimuth, counter-clockwise in [0°, 360°), falls back by
-/// more than 20° from the point before. Each point's turn.
-fn turns_of(points: &[Point]) -> Vec<usize> {
-    let az = |p: &Point| {
-        (p[1] as f64)
-            .atan2(p[0] as f64)
-            .to_degrees()
-            .rem_euclid(360.0)
-    };
-    let mut turn = 0;
-    let mut out = Vec::with_capacity(points.len());
-    for (i, p) in points.iter().enumerate() {
-        if i > 0 && az(p) < az(&points[i - 1]) - 20.0 {
-            turn += 1;
-        }
-        out.push(turn);
-    }
-    out
-}
-
 /// Per object point: its ring and native cell, against the base scan's sensor. Checks what the
 /// mode promises of every scan: each object point on its ring's beam (exactly, where the sensor
 /// is known exactly), one per cell, every

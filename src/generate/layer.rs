@@ -2,6 +2,8 @@
 //! `range-image` (§4) judges that on the H x W range image, from the meshes' dense surface
 //! samples; `raycast` on the scan's native grid, one ray per cell and firing (`native`).
 
+use std::collections::HashMap;
+
 use crate::effects::HalfSteps;
 use crate::io::Point;
 use crate::manifest::PlacementRules;
@@ -168,7 +170,22 @@ impl Layer<'_> {
             return self.object_beams(k, points, removed);
         };
         let cells: Vec<(usize, f64, [f64; 3])> = layer.final_cells(k).collect();
-        let fired = fire_rows(layer.projection(), &cells, s, half_steps, radius_m, rng);
+        let proj = layer.projection();
+        // The rings of the real returns each of the object's cells hides (`removed` holds every
+        // object's; a cell is one object's).
+        let mut hidden: HashMap<usize, Vec<usize>> =
+            cells.iter().map(|&(c, _, _)| (c, Vec::new())).collect();
+        for &i in removed {
+            let (c, _) = proj.cell_of_point(&points[i as usize]);
+            if let Some(rings) = hidden.get_mut(&c) {
+                let ring = s.ring_of[i as usize] as usize;
+                if !rings.contains(&ring) {
+                    rings.push(ring);
+                }
+            }
+        }
+        hidden.retain(|_, rings| !rings.is_empty());
+        let fired = fire_rows(proj, &cells, &hidden, s, half_steps, radius_m, rng);
         // An object the firings leave fewer points than its cells, and than placement asked
         // of it (§3.4), emits a point per cell.
         if fired.len() < cells.len().min(min_visible) {

@@ -51,6 +51,13 @@ impl Projection {
         self.cell(p[0] as f64, p[1] as f64, p[2] as f64)
     }
 
+    /// The row a beam at elevation `el` (radians, seen from the origin) falls in, as `cell`
+    /// puts points in rows; None outside the image's field of view.
+    pub fn row_of_elevation(&self, el: f64) -> Option<usize> {
+        let v = (1.0 - (el - self.fov_down) / self.fov) * self.h as f64;
+        (0.0..self.h as f64).contains(&v).then_some(v as usize)
+    }
+
     /// Beam elevation of row v and azimuth of column u, at the cell centre.
     pub fn cell_angles(&self, cell: usize) -> (f64, f64) {
         let (v, u) = (cell / self.w, cell % self.w);

@@ -1,12 +1,14 @@
 //! The range image's object rows fired as the scan's rings fire (`--sensor-effects`, §5b "half
 //! steps"): the paper's image emits one point per cell, at the centre of its even W columns; a
 //! real ring fires at its own native step and now and then half a step after the last (a phase
-//! shift of its firings). With effects, an object's cells are walked ring by ring (each cell's
-//! ring is the one whose beam lies nearest it) from a random phase, one firing a native step after the last, or half a step
+//! shift of its firings). With effects, an object's cells are walked ring by ring (each ring
+//! through the cells its beam crosses) from a random phase, one firing a native step after the last, or half a step
 //! with the ring's own chance (`effects::HalfSteps`, never two in a row); a firing whose
 //! azimuth falls in one of the object's cells returns from it, on the cell's surface (the plane
 //! through its point with its normal), so a cell may return twice or not at all, as the
 //! sensor's firings fall.
+
+use std::collections::HashMap;
 
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -32,28 +34,45 @@ const PLANE_RANGE_TOLERANCE: f64 = 0.05;
 
 /// Every return of one object's final `cells` (cell, range, normal), ring by ring, columns in
 /// image order, each ring from one phase draw and one draw a firing; returns past `radius_m`
-/// (horizontally, as written) are not emitted.
+/// (horizontally, as written) are not emitted. `hidden` gives, for a cell that hides real
+/// returns, their rings.
 pub fn fire_rows(
     proj: &Projection,
     cells: &[(usize, f64, [f64; 3])],
+    hidden: &HashMap<usize, Vec<usize>>,
     sensor: &SensorEstimate,
     half_steps: &HalfSteps,
     radius_m: f64,
     rng: &mut ChaCha8Rng,
 ) -> Vec<RowFiring> {
     let w = proj.w as i64;
-    // Each cell with its ring (the one whose beam lies nearest the cell's point) and how far
-    // that beam is from the cell's row: the image's rows are not the rings, and where two rows
-    // fall to one ring, the ring fires once an azimuth, into the row its beam crosses.
-    let mut by_ring: Vec<(usize, i64, f64, usize, f64, [f64; 3])> = (cells.iter())
-        .map(|&(c, r, n)| {
-            let p = proj.reproject(c, r);
-            let ring = sensor.nearest_ring(&[p[0] as f32, p[1] as f32, p[2] as f32, 0.0]);
-            let el = proj.cell_angles(c).0.to_degrees();
-            let off = (el - sensor.rings[ring].elevation_at(r)).abs();
-            (ring, (c % proj.w) as i64, off, c, r, n)
-        })
-        .collect();
+    // The rings that fire into a cell: those whose returns it hides, else those whose beam
+    // model crosses its row at its range (the image's rows are not the rings: a row the
+    // HDL-64's denser upper block crosses twice is fired twice, a row no ring crosses not at
+    // all, and a moving sensor's returns lie up to a ring spacing off the still models). Where
+    // a ring falls in two of an object's cells at one column (their ranges differ), it fires
+    // once an azimuth, into the one whose centre its beam lies nearest. With one ring a cell
+    // (the one whose beam lay nearest the cell's point), the rings no row fell to emitted
+    // nothing where the object hid their returns: on 49 scans with objects of the README's 240
+    // real KITTI scans, 17 % of the returns the objects removed had no object point of their
+    // own ring within two steps.
+    let mut by_ring: Vec<(usize, i64, f64, usize, f64, [f64; 3])> = Vec::new();
+    for &(c, r, n) in cells {
+        let (v, el) = (c / proj.w, proj.cell_angles(c).0);
+        let off = |ring: usize| (sensor.rings[ring].elevation_at(r).to_radians() - el).abs();
+        let column = (c % proj.w) as i64;
+        match hidden.get(&c) {
+            Some(rings) => by_ring.extend(rings.iter().map(|&k| (k, column, off(k), c, r, n))),
+            None => by_ring.extend(
+                (0..sensor.rings.len())
+                    .filter(|&k| {
+                        let beam = sensor.rings[k].elevation_at(r).to_radians();
+                        proj.row_of_elevation(beam) == Some(v)
+                    })
+                    .map(|k| (k, column, off(k), c, r, n)),
+            ),
+        }
+    }
     by_ring.sort_by(|a, b| (a.0, a.1).cmp(&(b.0, b.1)).then(a.2.total_cmp(&b.2)));
     by_ring.dedup_by(|b, a| (a.0, a.1) == (b.0, b.1));
     let column_deg = 360.0 / proj.w as f64;
@@ -134,6 +153,46 @@ mod tests {
     use super::*;
     use rand::SeedableRng;
 
+    /// The rows fired from a stream seeded `seed`, within 50 m.
+    fn fire_on(
+        proj: &Projection,
+        cells: &[(usize, f64, [f64; 3])],
+        hidden: &HashMap<usize, Vec<usize>>,
+        sensor: &SensorEstimate,
+        half: &HalfSteps,
+        seed: u64,
+    ) -> Vec<RowFiring> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        fire_rows(proj, cells, hidden, sensor, half, 50.0, &mut rng)
+    }
+
+    /// A ring of the sensor: elevation (deg), vertical offset (m), native step (deg).
+    fn ring(elevation_deg: f64, vertical_offset_m: f64, step_deg: f64) -> crate::rings::Ring {
+        crate::rings::Ring {
+            elevation_deg,
+            vertical_offset_m,
+            azimuth_step_deg: step_deg,
+            azimuth_offset_deg: 0.0,
+            points: 2000,
+            median_residual_deg: 0.0,
+        }
+    }
+
+    /// A sensor of `rings` stored ring by ring.
+    fn sensor_of(rings: Vec<crate::rings::Ring>) -> SensorEstimate {
+        SensorEstimate {
+            rings,
+            ring_of: Vec::new(),
+            source: crate::rings::RingSource::PointOrder,
+        }
+    }
+
+    /// Each ring's half-step share.
+    fn half_steps(share: Vec<f64>) -> HalfSteps {
+        let gaps = vec![1000; share.len()];
+        HalfSteps { share, gaps }
+    }
+
     /// A flat wall 10 m ahead, seen by one row over 200 columns, fired by a ring of native step
     /// 1.02 columns with a 15 % half-step share: the returns come at whole and half steps in that
     /// proportion, none two half steps in a row, and every one lies on the wall.
@@ -149,24 +208,13 @@ mod tests {
             })
             .collect();
         let step = 1.02 * 360.0 / 2048.0;
-        let sensor = SensorEstimate {
-            rings: vec![crate::rings::Ring {
-                elevation_deg: proj.cell_angles(v * proj.w).0.to_degrees(),
-                vertical_offset_m: 0.0,
-                azimuth_step_deg: step,
-                azimuth_offset_deg: 0.0,
-                points: 2000,
-                median_residual_deg: 0.0,
-            }],
-            ring_of: Vec::new(),
-            source: crate::rings::RingSource::PointOrder,
-        };
-        let half = HalfSteps {
-            share: vec![0.15],
-            gaps: vec![1000],
-        };
-        let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let fired = fire_rows(&proj, &cells, &sensor, &half, 50.0, &mut rng);
+        let sensor = sensor_of(vec![ring(
+            proj.cell_angles(v * proj.w).0.to_degrees(),
+            0.0,
+            step,
+        )]);
+        let half = half_steps(vec![0.15]);
+        let fired = fire_on(&proj, &cells, &HashMap::new(), &sensor, &half, 3);
         let az: Vec<f64> = (fired.iter())
             .map(|f| (f.xyz[1] as f64).atan2(f.xyz[0] as f64).to_degrees())
             .collect();
@@ -201,25 +249,13 @@ mod tests {
         let proj = super::super::project::kitti();
         let v = 20;
         let e = proj.cell_angles(v * proj.w).0.to_degrees();
-        let ring = |elevation_deg: f64, vertical_offset_m: f64| crate::rings::Ring {
-            elevation_deg,
-            vertical_offset_m,
-            azimuth_step_deg: 360.0 / 2048.0,
-            azimuth_offset_deg: 0.0,
-            points: 2000,
-            median_residual_deg: 0.0,
-        };
         // Ring 0 lies 0.01° above the row; ring 1, 0.0101° below it at 10 m, rises with range
         // (a laser 5 cm below the origin) and is the nearer one from about 10.01 m out.
-        let h: f64 = -0.05;
-        let sensor = SensorEstimate {
-            rings: vec![
-                ring(e + 0.01, 0.0),
-                ring(e - 0.0101 - (h / 10.0).asin().to_degrees(), h),
-            ],
-            ring_of: Vec::new(),
-            source: crate::rings::RingSource::PointOrder,
-        };
+        let (h, step): (f64, f64) = (-0.05, 360.0 / 2048.0);
+        let sensor = sensor_of(vec![
+            ring(e + 0.01, 0.0, step),
+            ring(e - 0.0101 - (h / 10.0).asin().to_degrees(), h, step),
+        ]);
         // Cells 10 m out on surfaces turned 80° from their beams: ±0.9 % range across a cell.
         let cells: Vec<(usize, f64, [f64; 3])> = (1000..1050)
             .map(|u| {
@@ -228,12 +264,10 @@ mod tests {
                 (cell, 10.0, [az.cos(), az.sin(), 0.0])
             })
             .collect();
-        let half = HalfSteps {
-            share: vec![0.0; 2],
-            gaps: vec![0; 2],
-        };
-        let mut rng = ChaCha8Rng::seed_from_u64(5);
-        let fired = fire_rows(&proj, &cells, &sensor, &half, 50.0, &mut rng);
+        let half = half_steps(vec![0.0; 2]);
+        // Every cell hides a return of ring 0: ring 0 fires there.
+        let hidden: HashMap<usize, Vec<usize>> = cells.iter().map(|c| (c.0, vec![0])).collect();
+        let fired = fire_on(&proj, &cells, &hidden, &sensor, &half, 5);
         assert!(fired.len() > 40, "{} returns", fired.len());
         assert!(fired.iter().all(|f| f.ring == 0), "fired by ring 0");
         let nearer_the_other = (fired.iter())
@@ -242,6 +276,56 @@ mod tests {
         assert!(
             nearer_the_other > 5,
             "{nearer_the_other} land nearer ring 1"
+        );
+    }
+
+    /// The rings that fire into a cell are those whose returns it hides; a cell that hides none
+    /// (sky behind it) is fired by every ring whose beam crosses its row, so a row two rings
+    /// cross returns twice an azimuth and a ring outside the row not at all.
+    #[test]
+    fn every_ring_an_object_hides_fires_on_it() {
+        let proj = super::super::project::kitti();
+        let v = 20;
+        let e = proj.cell_angles(v * proj.w).0.to_degrees();
+        let row_deg = proj.cell_size().1.to_degrees();
+        // Rings 0 and 1 in row v, ring 2 a row below it.
+        let step = 360.0 / 2048.0;
+        let sensor = sensor_of(vec![
+            ring(e + 0.1 * row_deg, 0.0, step),
+            ring(e - 0.1 * row_deg, 0.0, step),
+            ring(e - row_deg, 0.0, step),
+        ]);
+        let cells: Vec<(usize, f64, [f64; 3])> = (1000..1040)
+            .map(|u| {
+                let cell = v * proj.w + u;
+                let d = proj.reproject(cell, 1.0);
+                (cell, 10.0 / d[0], [1.0, 0.0, 0.0])
+            })
+            .collect();
+        let half = half_steps(vec![0.0; 3]);
+        let count = |fired: &[RowFiring], k: usize| fired.iter().filter(|f| f.ring == k).count();
+        let sky = fire_on(&proj, &cells, &HashMap::new(), &sensor, &half, 7);
+        assert!(
+            count(&sky, 0) >= 38 && count(&sky, 1) >= 38,
+            "both rings of the row"
+        );
+        assert_eq!(count(&sky, 2), 0, "a ring outside the row");
+        // Behind the first half of the cells, ring 2's returns (the sensor moved: its returns lie
+        // a row off its model there); behind the rest nothing.
+        let hidden: HashMap<usize, Vec<usize>> =
+            cells[..20].iter().map(|c| (c.0, vec![2])).collect();
+        let fired = fire_on(&proj, &cells, &hidden, &sensor, &half, 8);
+        assert!(
+            (19..=21).contains(&count(&fired, 2)),
+            "ring 2 where it is hidden"
+        );
+        assert!(
+            (19..=21).contains(&count(&fired, 0)),
+            "ring 0 where nothing is"
+        );
+        assert!(
+            (19..=21).contains(&count(&fired, 1)),
+            "ring 1 where nothing is"
         );
     }
 }

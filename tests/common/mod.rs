@@ -620,3 +620,24 @@ pub fn moved_sensor(points: &[[f32; 4]], start: [f64; 2], per_turn: [f64; 2]) ->
         })
         .collect()
 }
+
+/// Turns of a scan stored ring by ring (KITTI), unfolded here without the generator's code: a
+/// point starts a new turn where its azimuth, counter-clockwise in [0°, 360°), falls back by
+/// more than 20° from the point before. Each point's turn.
+pub fn turns_of(points: &[[f32; 4]]) -> Vec<usize> {
+    let az = |p: &[f32; 4]| {
+        (p[1] as f64)
+            .atan2(p[0] as f64)
+            .to_degrees()
+            .rem_euclid(360.0)
+    };
+    let mut turn = 0;
+    let mut out = Vec::with_capacity(points.len());
+    for (i, p) in points.iter().enumerate() {
+        if i > 0 && az(p) < az(&points[i - 1]) - 20.0 {
+            turn += 1;
+        }
+        out.push(turn);
+    }
+    out
+}
