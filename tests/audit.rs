@@ -80,6 +80,47 @@ fn plant_backward_runs(dataset: &Path) {
     });
 }
 
+/// Turn the end points of every run of consecutive object points of each scan towards the
+/// scan's return beside them by 0.7 of the scan's median step along its turns, about the
+/// frame's axis (the sensor, moving less than a metre, sees nearly the same angle): the
+/// object's edge then comes 0.3 of a step after the scan's last return where the sensor's
+/// next firing comes a whole step on.
+fn plant_close_edges(dataset: &Path) {
+    rewrite_scans(dataset, |points, labels| {
+        let az = |p: &Point| (p[1] as f64).atan2(p[0] as f64);
+        let wrap = |d: f64| {
+            (d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+        };
+        let mut steps: Vec<f64> = (points.windows(2))
+            .map(|w| wrap(az(&w[1]) - az(&w[0])))
+            .filter(|d| d.abs() < 5f64.to_radians())
+            .collect();
+        steps.sort_by(f64::total_cmp);
+        let turn = steps[steps.len() / 2];
+        let turn_by = |p: &mut Point, angle: f64| {
+            let (s, c) = angle.sin_cos();
+            let (x, y) = (p[0] as f64, p[1] as f64);
+            (p[0], p[1]) = ((c * x - s * y) as f32, (s * x + c * y) as f32);
+        };
+        let along_turn = |a: &Point, b: &Point| wrap(az(b) - az(a)).abs() < 5f64.to_radians();
+        let object = |m: &Label| m.semantic() == 2;
+        for i in 1..points.len() {
+            if object(&labels[i])
+                && !object(&labels[i - 1])
+                && along_turn(&points[i - 1], &points[i])
+            {
+                turn_by(&mut points[i], -0.7 * turn);
+            }
+            if object(&labels[i - 1])
+                && !object(&labels[i])
+                && along_turn(&points[i - 1], &points[i])
+            {
+                turn_by(&mut points[i - 1], 0.7 * turn);
+            }
+        }
+    });
+}
+
 /// Put the intensity of every point of `class`'s objects off the 0.01 grid, the other objects
 /// left as they are.
 fn plant_off_grid(dataset: &Path, class: &str) {
@@ -249,6 +290,22 @@ fn no_trivial_rule_finds_the_objects_of_real_kitti_scans_by_value_or_order_but_p
                 assert!(num(ring, "ap") <= 2.0, "{mode}: {ring}");
                 assert!(num(ring, "auroc") <= 70.0, "{mode}: {ring}");
             }
+        }
+        // At a depth edge an object's first and last returns along a ring come a step from the
+        // scan's, as the sensor fires them; planted a third of a step away, they are found.
+        if mode == "raycast-moving" {
+            let edge = detector(&report, "depth-edge-gap");
+            assert!(num(edge, "auroc") <= 55.0, "{edge}");
+            assert!(num(edge, "ap") <= chance + 0.2, "{edge}");
+            // Real rings fire half steps, so the scan has close depth edges of its own and the
+            // rule is never strong; the objects' planted ones show at their runs' ends (50.3 to
+            // 51.9 here).
+            plant_close_edges(&out);
+            let planted = audit_json(&out, &[]);
+            let (before, after) = (edge, detector(&planted, "depth-edge-gap"));
+            assert_eq!(num(after, "direction"), 1.0, "{after}");
+            assert!(num(after, "auroc") > num(before, "auroc") + 1.0, "{after}");
+            assert!(num(after, "ap") > num(before, "ap"), "{after}");
         }
         // Written as the sensor fired them: no object point steps back along its turn more
         // often than a real one, seen from where the sensor was; written backwards, run by

@@ -140,6 +140,13 @@ pub fn detectors() -> Vec<Detector> {
             score: Rule::WithMotion(steps_back_in_firing_order),
         },
         Detector {
+            name: "depth-edge-gap",
+            rule: "a file-order neighbour more than 1 m nearer or farther under 0.75 of a step \
+                   away, in the azimuth the sensor fired at (seen from where it was): at a \
+                   depth edge a sensor's next return comes its own step on",
+            score: Rule::WithMotion(close_depth_edge),
+        },
+        Detector {
             name: "intensity-step",
             rule: "distance of the intensity from the nearest multiple of the smallest step \
                    between the values holding 90 % of the scan's points",
@@ -284,8 +291,11 @@ fn ring_residual(points: &[Point], motion: &ScanMotion) -> Vec<f32> {
         .collect()
 }
 
-fn steps_back_in_firing_order(points: &[Point], motion: &ScanMotion) -> Vec<f32> {
-    // Without the motion, the azimuths seen from the frame's origin.
+/// The azimuth steps between file-order neighbours as the sensor fired them (seen from where it
+/// was, where the sweep's motion explains the rings; else from the frame's origin), and the
+/// turn's own signed step: the median of the steps within a few degrees (a step across a
+/// ring's seam is a new turn). None if no step is that small.
+fn fired_steps(points: &[Point], motion: &ScanMotion) -> Option<(Vec<f64>, f64)> {
     let fired: Vec<f64> = match motion.get() {
         Some(m) => points
             .iter()
@@ -293,28 +303,56 @@ fn steps_back_in_firing_order(points: &[Point], motion: &ScanMotion) -> Vec<f32>
             .collect(),
         None => points.iter().map(azimuth).collect(),
     };
-    // The turn's own direction and step: the median of the steps within a few degrees (a
-    // step across a ring's seam is a new turn, not a step back).
-    let near = 5f64.to_radians();
     let steps: Vec<f64> = fired.windows(2).map(|w| step(w[0], w[1])).collect();
-    let mut within: Vec<f64> = steps.iter().copied().filter(|d| d.abs() < near).collect();
+    let mut within: Vec<f64> = (steps.iter().copied())
+        .filter(|d| d.abs() < NEAR_STEP_RAD)
+        .collect();
     if within.is_empty() {
-        return vec![0.0; points.len()];
+        return None;
     }
     let mid = within.len() / 2;
-    let direction = *within.select_nth_unstable_by(mid, f64::total_cmp).1;
-    let back = |d: f64| d.abs() < near && d * direction.signum() < -0.25 * direction.abs();
-    (0..points.len())
+    let turn = *within.select_nth_unstable_by(mid, f64::total_cmp).1;
+    Some((steps, turn))
+}
+
+/// A step of the fired azimuth at most this large is along the turn (5°).
+const NEAR_STEP_RAD: f64 = 5.0 * std::f64::consts::PI / 180.0;
+
+/// For each point, how many of its steps to and from its file-order neighbours satisfy
+/// `marked(i, step)` (`i` the step's first point): 0, 1 or 2.
+fn mark_steps(n: usize, steps: &[f64], marked: impl Fn(usize, f64) -> bool) -> Vec<f32> {
+    (0..n)
         .map(|i| {
-            let stepped_back =
-                (i > 0 && back(steps[i - 1])) || steps.get(i).is_some_and(|&d| back(d));
-            if stepped_back {
-                1.0
-            } else {
-                0.0
-            }
+            let before = i > 0 && marked(i - 1, steps[i - 1]);
+            let after = steps.get(i).is_some_and(|&d| marked(i, d));
+            before as u8 as f32 + after as u8 as f32
         })
         .collect()
+}
+
+fn steps_back_in_firing_order(points: &[Point], motion: &ScanMotion) -> Vec<f32> {
+    let Some((steps, turn)) = fired_steps(points, motion) else {
+        return vec![0.0; points.len()];
+    };
+    let back = |d: f64| d.abs() < NEAR_STEP_RAD && d * turn.signum() < -0.25 * turn.abs();
+    // Marked or not: a point that steps back both ways is no more out of order.
+    let mut marked = mark_steps(points.len(), &steps, |_, d| back(d));
+    marked.iter_mut().for_each(|m| *m = m.min(1.0));
+    marked
+}
+
+/// A depth edge: file-order neighbours more than this far apart in horizontal range (m).
+const DEPTH_EDGE_M: f64 = 1.0;
+
+fn close_depth_edge(points: &[Point], motion: &ScanMotion) -> Vec<f32> {
+    let Some((steps, turn)) = fired_steps(points, motion) else {
+        return vec![0.0; points.len()];
+    };
+    let range = |p: &Point| (p[0] as f64).hypot(p[1] as f64);
+    mark_steps(points.len(), &steps, |i, d| {
+        (range(&points[i]) - range(&points[i + 1])).abs() > DEPTH_EDGE_M
+            && d.abs() < 0.75 * turn.abs()
+    })
 }
 
 fn intensity_for_range(points: &[Point]) -> Vec<f32> {
@@ -1000,5 +1038,56 @@ mod tests {
         assert!(off[72] > 1e-3 && off[0] < 1e-6, "{:?}", &off[70..]);
         assert_eq!(intensity_for_range(&pts).len(), 73);
         assert!(low_elevation(&pts)[72] < low_elevation(&pts)[0]);
+    }
+
+    /// One ring at a 0.2° step over a wall 30 m out, an object 10 m out across 21 of its
+    /// firings: where the object's returns come on the ring's own firings, no depth edge is
+    /// under 0.75 steps; shifted by 0.6 of a step, both its edges are, and they alone.
+    #[test]
+    fn a_depth_edge_under_a_step_is_marked_on_both_sides() {
+        let ring = |shift: f64| -> Vec<Point> {
+            (0..100)
+                .map(|k| {
+                    let object = (40..61).contains(&k);
+                    let (a, r) = match object {
+                        true => ((k as f64 + shift) * 0.2, 10.0),
+                        false => (k as f64 * 0.2, 30.0),
+                    };
+                    let a = a.to_radians();
+                    [(r * a.cos()) as f32, (r * a.sin()) as f32, -1.0, 0.3]
+                })
+                .collect()
+        };
+        let no_motion = OnceLock::from(None);
+        let marked = |points: &[Point]| {
+            let motion = ScanMotion {
+                points,
+                fitted: &no_motion,
+            };
+            let score = close_depth_edge(points, &motion);
+            (0..points.len())
+                .filter(|&i| score[i] > 0.0)
+                .collect::<Vec<_>>()
+        };
+        assert!(marked(&ring(0.0)).is_empty());
+        // Shifted 0.6 on: 1.6 steps from 39 to 40, 0.4 from 60 to 61; 0.6 back: the other way.
+        assert_eq!(marked(&ring(0.6)), vec![60, 61]);
+        assert_eq!(marked(&ring(-0.6)), vec![39, 40]);
+        // 0.3 of a step back from 39 to 40 (against the turn): a close edge still.
+        assert_eq!(marked(&ring(-1.3)), vec![39, 40]);
+        // A lone object return 0.7 of a step after a wall return and 0.6 before the next
+        // counts both its close edges.
+        let at = |steps: f64, r: f64| -> Point {
+            let a = (steps * 0.2).to_radians();
+            [(r * a.cos()) as f32, (r * a.sin()) as f32, -1.0, 0.3]
+        };
+        let mut lone: Vec<Point> = (0..100).map(|k| at(k as f64, 30.0)).collect();
+        (lone[50], lone[51]) = (at(49.7, 10.0), at(50.3, 30.0));
+        let motion = ScanMotion {
+            points: &lone,
+            fitted: &no_motion,
+        };
+        let score = close_depth_edge(&lone, &motion);
+        assert_eq!((score[49], score[50], score[51]), (1.0, 2.0, 1.0));
     }
 }
