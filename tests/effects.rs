@@ -378,7 +378,9 @@ fn raycast_objects_lie_off_the_rings_as_the_scans_returns_do_with_effects() {
 /// With effects, `range-image` fires the object's cells ring by ring, each cell by the rings
 /// whose returns it hides: every real return an object removed has an object point of its own
 /// ring within two native steps, read from the files alone (the output unfolded into its turns
-/// here; a lost firing's return stays removed, so a few may lack one). With a ring a cell, the
+/// here, each point seen from where the sensor was, as the image is built; a lost firing's
+/// return stays removed, so a few may lack one). Seen from the frame's origin, 104 of the 3,143
+/// lack one: a near object's point and the far return it hides lie apart there. With a ring a cell, the
 /// rings no image row fell to emitted nothing where the object hid their returns (17 % of the
 /// removed returns on the README's 240 real KITTI scans).
 #[test]
@@ -411,7 +413,15 @@ fn range_image_objects_return_on_every_ring_they_hide_with_effects() {
             .unwrap();
             let (base_turns, out_turns) = (turns_of(&base), turns_of(&points));
             assert_eq!(base_turns.last(), out_turns.last(), "{id}: turns");
-            let az = |p: &[f32; 4]| (p[1] as f64).atan2(p[0] as f64).to_degrees();
+            // Seen from where the sensor was, as the range image is built: the sweep's motion
+            // read off the base scan's rings.
+            let rings = lidar_ood::rings::estimate(&base).unwrap();
+            let motion = lidar_ood::rings::sweep_motion(&base, &rings).unwrap();
+            assert!(motion.explains_the_rings(), "{id}: {motion:?}");
+            let az = |p: &[f32; 4]| {
+                let q = motion.seen_from_sensor(p);
+                (q[1] as f64).atan2(q[0] as f64).to_degrees()
+            };
             let mut objects: std::collections::BTreeMap<usize, Vec<f64>> = Default::default();
             let mut kept = std::collections::BTreeSet::new();
             for (k, (p, l)) in points.iter().zip(&labels).enumerate() {
@@ -440,4 +450,80 @@ fn range_image_objects_return_on_every_ring_they_hide_with_effects() {
     eprintln!("{lacking} of {removed} removed returns without an object point of their ring near");
     assert!(removed > 500, "{removed} removed");
     assert!(lacking * 200 <= removed, "{lacking} of {removed}");
+}
+
+/// A synthetic base taken by a moving sensor (0.61 m over each turn), with effects: the range
+/// image is built as the sensor saw the scan, so an object hides the returns the sensor's own
+/// rays would have met it on, and fires at each of them. Read from the files alone, seen from
+/// where the sensor was (the motion the test gave it): every removed return has an object point
+/// of its own turn at its firing, and where a ring steps from an object to the scan's returns
+/// behind it (a depth edge) it steps as the ring fires, a whole or half step, not at any phase.
+/// Built from the frame's origin at a random phase, 33 of 203 such edges lay under 0.4 steps and
+/// 2,820 of 3,103 removed returns had no object point within 0.05 steps of their firing (now 2
+/// of 158 and 117 of 3,109: returns behind a lost firing stay removed, §5b).
+#[test]
+fn range_image_objects_hide_and_fire_as_the_moving_sensor_did_with_effects() {
+    let dir = tempfile::tempdir().unwrap();
+    let modelnet = synthetic_modelnet(dir.path());
+    let base = dir.path().join("moving");
+    write_synthetic_base(&base, "semantickitti", 10);
+    let (start, per_turn) = ([-0.3, 0.05], [0.6, -0.1]);
+    for bin in walk_bins(&base) {
+        move_sensor(&bin, start, per_turn);
+    }
+    let out = dir.path().join("ri");
+    let mut a = generate_cmd("semantickitti-ood", "multi", &base, &modelnet, &out);
+    a.extend(["--sampling", "range-image", "--sensor-effects", "scan"]);
+    run_ok(&a);
+    let fired = |p: &[f32; 4]| fired_azimuth_deg(p, start, per_turn);
+    let steps = |a: f64, b: f64| ((b - a + 180.0).rem_euclid(360.0) - 180.0) / (360.0 / 2048.0);
+    let (mut removed, mut unfired, mut edges, mut off_step) = (0usize, 0usize, 0usize, 0usize);
+    for line in lidar_ood::dataset::read_insertions(&out).unwrap() {
+        let (seq, id) = line.sequence_and_id();
+        let rel = format!("sequences/{seq}/velodyne/{id}.bin");
+        let base_points = lidar_ood::io::read_scan(&base.join(&rel)).unwrap();
+        let (points, labels) = labelled_scan(&out, seq, id);
+        let (base_turns, out_turns) = (turns_of(&base_points), turns_of(&points));
+        let mut objects: std::collections::BTreeMap<usize, Vec<f64>> = Default::default();
+        let mut kept = std::collections::BTreeSet::new();
+        for (k, (p, l)) in points.iter().zip(&labels).enumerate() {
+            match l.semantic() == 2 {
+                true => objects.entry(out_turns[k]).or_default().push(fired(p)),
+                false => drop(kept.insert(p.map(f32::to_bits))),
+            }
+        }
+        for (i, p) in base_points.iter().enumerate() {
+            if kept.contains(&p.map(f32::to_bits)) {
+                continue;
+            }
+            removed += 1;
+            let at_its_firing = objects
+                .get(&base_turns[i])
+                .is_some_and(|a| a.iter().any(|&b| steps(fired(p), b).abs() <= 0.05));
+            unfired += usize::from(!at_its_firing);
+        }
+        let range = |p: &[f32; 4]| (p[0] as f64).hypot(p[1] as f64);
+        for i in 1..points.len() {
+            let object = [i - 1, i].map(|k| labels[k].semantic() == 2);
+            let (a, b) = (&points[i - 1], &points[i]);
+            if out_turns[i] != out_turns[i - 1]
+                || object[0] == object[1]
+                || (range(a) - range(b)).abs() <= 1.0
+            {
+                continue;
+            }
+            edges += 1;
+            off_step += usize::from(steps(fired(a), fired(b)).abs() < 0.4);
+        }
+    }
+    eprintln!(
+        "{unfired} of {removed} removed returns not fired at; {off_step} of {edges} depth \
+         edges under 0.4 steps"
+    );
+    assert!(
+        removed > 500 && edges > 100,
+        "{removed} removed, {edges} edges"
+    );
+    assert!(unfired * 20 <= removed, "{unfired} of {removed}");
+    assert!(off_step * 50 <= edges, "{off_step} of {edges}");
 }

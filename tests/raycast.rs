@@ -613,14 +613,6 @@ fn inverted_face_winding_is_shaded_the_same() {
     }
 }
 
-/// Rewrite a scan as a sensor moving `per_turn` (m) over its turn from the back would have
-/// stored it: each point seen from where the sensor was at its firing, in one frame (the
-/// points' order, and so their rings, kept).
-fn move_sensor(bin: &Path, start: [f64; 2], per_turn: [f64; 2]) {
-    let moved = moved_sensor(&read_scan(bin).unwrap(), start, per_turn);
-    lidar_ood::io::write_scan(bin, &moved).unwrap();
-}
-
 /// Along each turn of a scan taken by a sensor moving from `start` by `per_turn` over its turn
 /// from the back (`move_sensor`), every step from or to an object point, in the order the file
 /// stores them, goes forward in the azimuth the sensor fired at (worked out here from the
@@ -628,15 +620,7 @@ fn move_sensor(bin: &Path, start: [f64; 2], per_turn: [f64; 2]) {
 /// fires them, and seen from the frame's origin a near object point can lie a step or more
 /// behind the far return fired after it. The number of such steps.
 fn assert_written_in_firing_order(out: &Path, start: [f64; 2], per_turn: [f64; 2]) -> usize {
-    let firing_deg = |p: &Point| {
-        let (x, y) = (p[0] as f64, p[1] as f64);
-        let mut a = y.atan2(x);
-        for _ in 0..4 {
-            let t = (a.to_degrees() + 180.0).rem_euclid(360.0) / 360.0;
-            a = (y - start[1] - t * per_turn[1]).atan2(x - start[0] - t * per_turn[0]);
-        }
-        a.to_degrees()
-    };
+    let firing_deg = |p: &Point| fired_azimuth_deg(p, start, per_turn);
     let step = 360.0 / 2048.0;
     let mut steps = 0;
     for bin in walk_bins(out) {
@@ -787,14 +771,6 @@ fn raycast_follows_the_beams_of_scans_in_no_known_order() {
         );
         assert_eq!(check_native_dataset(&base, &out, anomaly), f.object_points);
     }
-}
-
-/// The `.bin` files below `dir`, sorted.
-fn walk_bins(dir: &Path) -> Vec<PathBuf> {
-    (snapshot(dir).into_keys())
-        .filter(|p| p.extension().is_some_and(|x| x == "bin"))
-        .map(|p| dir.join(p))
-        .collect()
 }
 
 /// Clusters are a guess the sensor's beam count confirms: a 32-beam scan in no known order in a

@@ -24,4 +24,7 @@ pub struct ObjectBeams {
     pub rings: Vec<u16>,
     /// In a firing-order scan, the base point whose slot each point takes.
     pub replaces: Option<Vec<u32>>,
+    /// Per point, whether it lies on one of the scan's own firings (a return it hides), so its
+    /// azimuth is the sensor's and no model's; empty where none does.
+    pub on_scan_firings: Vec<bool>,
 }

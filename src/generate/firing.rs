@@ -126,6 +126,7 @@ impl FiringSlots {
             hits: Vec::new(),
             rings: Vec::new(),
             replaces: Some(Vec::new()),
+            on_scan_firings: Vec::new(),
         };
         for &i in removed {
             let p = &points[i as usize];

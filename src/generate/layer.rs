@@ -7,7 +7,7 @@ use std::collections::HashMap;
 use crate::effects::HalfSteps;
 use crate::io::Point;
 use crate::manifest::PlacementRules;
-use crate::rings::SensorEstimate;
+use crate::rings::{SensorEstimate, SensorPath};
 
 use super::beams::{ObjectBeams, PlacedMesh};
 use super::firing::FiringSlots;
@@ -18,7 +18,8 @@ use super::occlude::{ObjectLayer, PlacedSurface};
 use super::order::StoredRings;
 use super::place::Pose;
 use super::record::Rejection;
-use super::row_firings::fire_rows;
+use super::row_firings::{fire_rows, HiddenReturns};
+use super::sensor_view::SensorView;
 use super::shade::BeamHit;
 use super::surface::{sample_surface, SurfaceSample};
 
@@ -33,6 +34,9 @@ pub enum Layer<'w> {
         sensor: Option<&'w SensorEstimate>,
         /// A scan stored firing by firing: objects take the slots of the firings they hide.
         firing: Option<&'w FiringSlots>,
+        /// With effects, where the sweep's motion explains the rings: the scan as the sensor
+        /// saw it, in which the image is built (`sensor_view`).
+        view: Option<&'w SensorView>,
     },
     Raycast(&'w mut NativeLayer),
 }
@@ -58,17 +62,28 @@ impl Layer<'_> {
                 layer,
                 angles,
                 samples,
+                view,
                 ..
             } => {
                 let triangles = &object.mesh.mesh.triangles;
                 let cell_size = layer.projection().cell_size();
                 sample_surface(object.placed, triangles, cell_size, angles, samples);
+                // In the sensor's view each surface sample is seen from where the sensor was
+                // when it fired at it; over an object that is nearly one shift, which leaves
+                // its faces' normals as they are.
+                if let Some(v) = view {
+                    let path = v.path();
+                    samples.iter_mut().for_each(|s| s.p = path.seen(s.p));
+                }
                 let surface = PlacedSurface {
                     samples,
                     placed: object.placed,
                     triangles,
                 };
-                layer.try_add(&surface, points, index, rules)
+                match view {
+                    Some(v) => layer.try_add(&surface, v.points(), *v, rules),
+                    None => layer.try_add(&surface, points, index, rules),
+                }
             }
             Layer::Raycast(layer) => layer.try_add(object, points, index, rules),
         }
@@ -81,8 +96,16 @@ impl Layer<'_> {
         index: &ScanIndex,
     ) -> (Vec<u32>, Vec<usize>) {
         match self {
-            Layer::RangeImage { layer, firing, .. } => {
-                let (mut removed, mut per_object) = layer.occluded_scan_points(points, index);
+            Layer::RangeImage {
+                layer,
+                firing,
+                view,
+                ..
+            } => {
+                let (mut removed, mut per_object) = match view {
+                    Some(v) => layer.occluded_scan_points(v.points(), *v),
+                    None => layer.occluded_scan_points(points, index),
+                };
                 if let Some(f) = firing {
                     f.add_hidden(layer, &mut removed, &mut per_object);
                 }
@@ -125,7 +148,7 @@ impl Layer<'_> {
                             range,
                             normal,
                         };
-                        (proj.emitted_point(cell, range), hit)
+                        (layer.emitted_point(cell, range), hit)
                     })
                     .unzip();
                 // The range image's rows are not the scan's rings: each point's ring is the
@@ -141,6 +164,7 @@ impl Layer<'_> {
                     hits,
                     rings,
                     replaces: None,
+                    on_scan_firings: Vec::new(),
                 }
             }
             Layer::Raycast(layer) => layer.object_beams(k),
@@ -164,28 +188,37 @@ impl Layer<'_> {
             layer,
             sensor: Some(s),
             firing: None,
+            view,
             ..
         } = self
         else {
             return self.object_beams(k, points, removed);
         };
+        // The image's cells are the sensor's view's, where it has one.
+        let seen = view.map_or(points, |v| v.points());
         let cells: Vec<(usize, f64, [f64; 3])> = layer.final_cells(k).collect();
         let proj = layer.projection();
-        // The rings of the real returns each of the object's cells hides (`removed` holds every
-        // object's; a cell is one object's).
-        let mut hidden: HashMap<usize, Vec<usize>> =
-            cells.iter().map(|&(c, _, _)| (c, Vec::new())).collect();
+        // The real returns each of the object's cells hides (`removed` holds every object's; a
+        // cell is one object's): their rings, and where each ring fired at them.
+        let mut hidden = HiddenReturns {
+            rings_of_cell: cells.iter().map(|&(c, _, _)| (c, Vec::new())).collect(),
+            columns_of_ring: HashMap::new(),
+        };
         for &i in removed {
-            let (c, _) = proj.cell_of_point(&points[i as usize]);
-            if let Some(rings) = hidden.get_mut(&c) {
+            let q = &seen[i as usize];
+            let (c, _) = proj.cell_of_point(q);
+            if let Some(rings) = hidden.rings_of_cell.get_mut(&c) {
                 let ring = s.ring_of[i as usize] as usize;
                 if !rings.contains(&ring) {
                     rings.push(ring);
                 }
+                let column = proj.column(q[0] as f64, q[1] as f64);
+                hidden.columns_of_ring.entry(ring).or_default().push(column);
             }
         }
-        hidden.retain(|_, rings| !rings.is_empty());
-        let fired = fire_rows(proj, &cells, &hidden, s, half_steps, radius_m, rng);
+        hidden.rings_of_cell.retain(|_, rings| !rings.is_empty());
+        let image = (proj, layer.path());
+        let fired = fire_rows(image, &cells, &hidden, s, half_steps, radius_m, rng);
         // An object the firings leave fewer points than its cells, and than placement asked
         // of it (§3.4), emits a point per cell.
         if fired.len() < cells.len().min(min_visible) {
@@ -194,12 +227,14 @@ impl Layer<'_> {
         // Each return is written in the turn of the ring that fired it (the one nearest its
         // cell), whose beam it is then put on.
         let rings = fired.iter().map(|f| f.ring as u16).collect();
+        let on_scan_firings = fired.iter().map(|f| f.at_hidden_return).collect();
         let (xyz, hits) = fired.into_iter().map(|f| (f.xyz, f.hit)).unzip();
         ObjectBeams {
             xyz,
             hits,
             rings,
             replaces: None,
+            on_scan_firings,
         }
     }
 
@@ -211,8 +246,8 @@ impl Layer<'_> {
         mesh: &PreparedMesh,
         pose: &Pose,
     ) {
-        if let Layer::RangeImage { .. } = self {
-            shade_by_the_face_hit(beams, mesh, pose);
+        if let Layer::RangeImage { layer, .. } = self {
+            shade_by_the_face_hit(beams, mesh, pose, layer.path());
         }
     }
 }
@@ -227,13 +262,24 @@ impl Layer<'_> {
 /// the face of the beam of its object nearest it in direction that hits (the first of them on
 /// a tie): its cell's face, a silhouette's, is as often one the sensor sees edge-on. Without a
 /// beam that hits, the cells' faces stay.
-fn shade_by_the_face_hit(beams: &mut ObjectBeams, mesh: &PreparedMesh, pose: &Pose) {
+fn shade_by_the_face_hit(
+    beams: &mut ObjectBeams,
+    mesh: &PreparedMesh,
+    pose: &Pose,
+    path: Option<SensorPath>,
+) {
     let Some(mesh) = mesh.ray_mesh() else {
         return;
     };
     let frame = ModelFrame::new(pose);
+    // A beam of the sensor's view is cast from where the sensor was when it fired along it.
+    let from = |d: [f64; 3]| path.map_or([0.0; 3], |p| p.sensor_at(d));
     let faces: Vec<Option<[f64; 3]>> = (beams.hits.iter())
-        .map(|h| frame.cast(mesh, [0.0; 3], h.direction).map(|(_, n)| n))
+        .map(|h| {
+            frame
+                .cast(mesh, from(h.direction), h.direction)
+                .map(|(_, n)| n)
+        })
         .collect();
     let hitting: Vec<([f64; 3], [f64; 3])> = (beams.hits.iter().zip(&faces))
         .filter_map(|(h, f)| f.map(|n| (h.direction, n)))
@@ -304,6 +350,7 @@ mod tests {
             hits: vec![beam([9.5, 0.1, -0.4]), beam([9.5, 3.0, -0.5])],
             rings: vec![0, 0],
             replaces: None,
+            on_scan_firings: Vec::new(),
         };
         // Alone, a beam that misses keeps its cell's face.
         let mut alone = ObjectBeams {
@@ -311,10 +358,11 @@ mod tests {
             hits: vec![beams.hits[1]],
             rings: vec![0],
             replaces: None,
+            on_scan_firings: Vec::new(),
         };
-        shade_by_the_face_hit(&mut alone, &mesh, &pose);
+        shade_by_the_face_hit(&mut alone, &mesh, &pose, None);
         assert_eq!(alone.hits[0].normal, side, "no beam hits: the cell's face");
-        shade_by_the_face_hit(&mut beams, &mesh, &pose);
+        shade_by_the_face_hit(&mut beams, &mesh, &pose, None);
         let n = beams.hits[0].normal;
         assert!(n[0].abs() > 0.999 && n[1].abs() < 1e-3, "front face: {n:?}");
         assert_eq!(

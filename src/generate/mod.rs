@@ -25,6 +25,7 @@ pub mod rng;
 pub(crate) mod row_firings;
 pub mod sample;
 pub(crate) mod scan;
+pub(crate) mod sensor_view;
 pub(crate) mod shade;
 pub(crate) mod surface;
 

@@ -531,6 +531,7 @@ impl NativeLayer {
             replaces: self
                 .firing_period
                 .map(|_| cells.iter().map(|&(c, _)| self.slot[c as usize]).collect()),
+            on_scan_firings: Vec::new(),
         }
     }
 

@@ -4,10 +4,13 @@
 use crate::io::Point;
 use crate::manifest::PlacementRules;
 
+use crate::math::hypot;
+use crate::rings::SensorPath;
+
 use super::azimuth::{column_buckets, mark_buckets, AZIMUTH_BUCKETS};
-use super::index::ScanIndex;
 use super::project::Projection;
 use super::record::Rejection;
+use super::sensor_view::PointsBySector;
 use super::surface::SurfaceSample;
 
 /// A placed mesh as the z-buffer sees it: its dense surface samples, with the placed vertices
@@ -33,6 +36,9 @@ pub struct ObjectLayer {
     /// Visibility counts the scan's returns in the cells an object wins, not the cells: a scan
     /// stored firing by firing has its objects emit one point per hidden firing (`firing`).
     count_returns: bool,
+    /// Where the image is the sensor's view (`sensor_view`), the sensor's path, which puts its
+    /// points back in the scan's frame as they are written.
+    path: Option<SensorPath>,
     /// Per attempt: best sample per cell, and a stamp to know which cells this attempt touched.
     stamp: Vec<u32>,
     attempt: u32,
@@ -61,6 +67,7 @@ impl ObjectLayer {
             scan_count: vec![0; n],
             scan_known: vec![false; n],
             count_returns: false,
+            path: None,
             stamp: vec![0; n],
             attempt: 0,
             best_range: vec![f64::INFINITY; n],
@@ -81,8 +88,9 @@ impl ObjectLayer {
     }
 
     /// Forget every object, touching only the cells that were used; visibility will count
-    /// cells, or with `count_returns` the scan's returns in them.
-    pub fn reset(&mut self, count_returns: bool) {
+    /// cells, or with `count_returns` the scan's returns in them. With `path` the image is the
+    /// sensor's view along it.
+    pub fn reset(&mut self, count_returns: bool, path: Option<SensorPath>) {
         for &c in &self.dirty {
             let c = c as usize;
             self.owner[c] = 0;
@@ -92,6 +100,7 @@ impl ObjectLayer {
             self.scan_known[c] = false;
         }
         self.count_returns = count_returns;
+        self.path = path;
         self.dirty.clear();
         self.cells_of.clear();
         self.visible.clear();
@@ -108,7 +117,7 @@ impl ObjectLayer {
         &mut self,
         surface: &PlacedSurface,
         points: &[Point],
-        index: &ScanIndex,
+        index: &dyn PointsBySector,
         rules: &PlacementRules,
     ) -> Result<usize, Rejection> {
         let PlacedSurface {
@@ -147,7 +156,7 @@ impl ObjectLayer {
             &mut self.scan_known,
             &self.stamp,
         );
-        index.points_in(&marked, |i| {
+        index.each_in(&marked, &mut |i| {
             let (c, r) = proj.cell_of_point(&points[i]);
             if st[c] == stamp && !scan_known[c] {
                 scan_count[c] += 1;
@@ -156,13 +165,15 @@ impl ObjectLayer {
                 }
             }
         });
+        // Seen from the sensor, a point is written up to the sensor's reach farther out.
+        let slack = 1e-3 + self.path.map_or(0.0, |p| p.reach_m());
         for &c in &self.touched {
             let c = c as usize;
             self.scan_known[c] = true;
             // The horizontal distance never exceeds the range: only cells at the radius's
             // edge need the exact test (on the float32 point that would be written).
             let r = self.best_range[c];
-            if r > rules.radius_m - 1e-3 && !self.proj.emits_within(c, r, rules.radius_m) {
+            if r > rules.radius_m - slack && !self.emits_within(c, r, rules.radius_m) {
                 self.best_range[c] = f64::INFINITY; // never nearer than anything: no part
             }
         }
@@ -234,11 +245,11 @@ impl ObjectLayer {
     pub fn occluded_scan_points(
         &self,
         points: &[Point],
-        index: &ScanIndex,
+        index: &dyn PointsBySector,
     ) -> (Vec<u32>, Vec<usize>) {
         let mut removed = Vec::new();
         let mut per_object = vec![0; self.cells_of.len()];
-        index.points_in(&self.marked, |i| {
+        index.each_in(&self.marked, &mut |i| {
             let (c, _) = self.proj.cell_of_point(&points[i]);
             if self.owner[c] != 0 {
                 removed.push(i as u32);
@@ -251,6 +262,29 @@ impl ObjectLayer {
 
     pub fn projection(&self) -> &Projection {
         &self.proj
+    }
+
+    /// The sensor's path, where the image is its view.
+    pub fn path(&self) -> Option<SensorPath> {
+        self.path
+    }
+
+    /// The point `cell` emits at `range`, as written (float32, in the scan's frame).
+    pub fn emitted_point(&self, cell: usize, range: f64) -> [f32; 3] {
+        match self.path {
+            None => self.proj.emitted_point(cell, range),
+            Some(path) => {
+                let p = path.in_scan_frame(self.proj.reproject(cell, range));
+                p.map(|x| x as f32)
+            }
+        }
+    }
+
+    /// Whether the point `cell` emits at `range` lies within `radius` horizontally, judged on
+    /// the float32 coordinates that are written.
+    fn emits_within(&self, cell: usize, range: f64, radius: f64) -> bool {
+        let p = self.emitted_point(cell, range);
+        hypot(p[0] as f64, p[1] as f64) <= radius
     }
 
     /// The object whose cell the direction (x, y, z) from the origin falls in, with the cell's

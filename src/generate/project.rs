@@ -46,6 +46,12 @@ impl Projection {
         (v as usize * self.w + u as usize, r)
     }
 
+    /// The image column coordinate of the direction (x, y), continuous: column u spans
+    /// [u, u + 1), as `cell` puts points in columns.
+    pub fn column(&self, x: f64, y: f64) -> f64 {
+        0.5 * (1.0 - atan2(y, x) / std::f64::consts::PI) * self.w as f64
+    }
+
     #[inline]
     pub fn cell_of_point(&self, p: &Point) -> (usize, f64) {
         self.cell(p[0] as f64, p[1] as f64, p[2] as f64)

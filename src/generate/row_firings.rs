@@ -15,7 +15,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::effects::HalfSteps;
 use crate::math::{hypot, sin_cos};
-use crate::rings::SensorEstimate;
+use crate::rings::{SensorEstimate, SensorPath};
 
 use super::project::Projection;
 use super::shade::BeamHit;
@@ -26,6 +26,18 @@ pub struct RowFiring {
     pub hit: BeamHit,
     /// The ring that fired it.
     pub ring: usize,
+    /// Whether it was fired at a real return it hides (the sensor's own firing).
+    pub at_hidden_return: bool,
+}
+
+/// The real returns an object's cells hide, as its rows are fired (`fire_rows`).
+#[derive(Default)]
+pub struct HiddenReturns {
+    /// Per cell that hides any, the rings of its hidden returns.
+    pub rings_of_cell: HashMap<usize, Vec<usize>>,
+    /// Per ring, the image columns (continuous, as `fire` reads them) of its hidden returns:
+    /// the sensor's own firings there.
+    pub columns_of_ring: HashMap<usize, Vec<f64>>,
 }
 
 /// A firing at most this far (relative) from its cell's range along the cell's plane keeps
@@ -35,11 +47,12 @@ const PLANE_RANGE_TOLERANCE: f64 = 0.05;
 /// Every return of one object's final `cells` (cell, range, normal), ring by ring, columns in
 /// image order, each ring from one phase draw and one draw a firing; returns past `radius_m`
 /// (horizontally, as written) are not emitted. `hidden` gives, for a cell that hides real
-/// returns, their rings.
+/// returns, their rings. With `path` the image is the sensor's view along it, and each return
+/// is written back in the scan's frame.
 pub fn fire_rows(
-    proj: &Projection,
+    (proj, path): (&Projection, Option<SensorPath>),
     cells: &[(usize, f64, [f64; 3])],
-    hidden: &HashMap<usize, Vec<usize>>,
+    hidden: &HiddenReturns,
     sensor: &SensorEstimate,
     half_steps: &HalfSteps,
     radius_m: f64,
@@ -61,7 +74,7 @@ pub fn fire_rows(
         let (v, el) = (c / proj.w, proj.cell_angles(c).0);
         let off = |ring: usize| (sensor.rings[ring].elevation_at(r).to_radians() - el).abs();
         let column = (c % proj.w) as i64;
-        match hidden.get(&c) {
+        match hidden.rings_of_cell.get(&c) {
             Some(rings) => by_ring.extend(rings.iter().map(|&k| (k, column, off(k), c, r, n))),
             None => by_ring.extend(
                 (0..sensor.rings.len())
@@ -79,7 +92,8 @@ pub fn fire_rows(
     let mut out = Vec::new();
     for turn in by_ring.chunk_by_mut(|a, b| a.0 == b.0) {
         // An object across the image's seam (straight behind) is walked as one run.
-        if turn[turn.len() - 1].1 - turn[0].1 > w / 2 {
+        let across_seam = turn[turn.len() - 1].1 - turn[0].1 > w / 2;
+        if across_seam {
             for c in turn.iter_mut().filter(|c| c.1 < w / 2) {
                 c.1 += w;
             }
@@ -91,33 +105,114 @@ pub fn fire_rows(
             s if s.is_finite() && s > 0.05 => s,
             _ => 1.0,
         };
-        let p_half = half_steps.after_whole_step(ring);
-        // Columns are [u, u + 1) in the image's coordinate; the first firing at a uniform
-        // phase before the turn's first cell.
-        let mut x = u0 as f64 - rng.random::<f64>() * step;
-        let (mut after_half, mut next) = (false, 0);
-        while x < (u1 + 1) as f64 {
+        let mut known: Vec<f64> = (hidden.columns_of_ring.get(&ring).into_iter().flatten())
+            .map(|&x| match across_seam && x < (w / 2) as f64 {
+                true => x + w as f64,
+                false => x,
+            })
+            .collect();
+        known.sort_by(f64::total_cmp);
+        let ring_steps = RingSteps {
+            step,
+            p_half: half_steps.after_whole_step(ring),
+        };
+        let span = (u0 as f64, (u1 + 1) as f64);
+        let mut next = 0;
+        for (x, at_hidden_return) in ring_steps.firings(&known, span, rng) {
             let u = x.floor() as i64;
             while next < turn.len() && turn[next].1 < u {
                 next += 1;
             }
             if let Some(&(_, _, _, cell, range, normal)) = turn.get(next).filter(|c| c.1 == u) {
-                if let Some(f) = fire(proj, cell, x, range, normal, radius_m, ring) {
-                    out.push(f);
+                if let Some(f) = fire((proj, path), cell, x, range, normal, radius_m, ring) {
+                    out.push(RowFiring {
+                        at_hidden_return,
+                        ..f
+                    });
                 }
             }
-            let half = !after_half && rng.random::<f64>() < p_half;
-            after_half = half;
-            x += if half { 0.5 * step } else { step };
         }
     }
     out
 }
 
+/// How a ring steps from one firing to the next, in image columns: its native step, and the
+/// chance of half a step after a whole one.
+struct RingSteps {
+    step: f64,
+    p_half: f64,
+}
+
+impl RingSteps {
+    /// The columns the ring fires at over `[lo, hi)`, ascending, each with whether it is a
+    /// hidden return's. Where it hides real returns
+    /// (`known`, their columns, ascending) it fires at each of them, as the sensor did, and
+    /// from them on outwards at its own steps; between two of them more than 1.75 steps apart
+    /// (firings that returned nothing), a whole step at a time. Where it hides none, from a
+    /// uniform phase before `lo`. Draws are taken only for the steps outwards.
+    fn firings(
+        &self,
+        known: &[f64],
+        (lo, hi): (f64, f64),
+        rng: &mut ChaCha8Rng,
+    ) -> Vec<(f64, bool)> {
+        let step = self.step;
+        let model = |xs: Vec<f64>| xs.into_iter().map(|x| (x, false));
+        let (Some(&first), Some(&last)) = (known.first(), known.last()) else {
+            let start = lo - rng.random::<f64>() * step;
+            return model(self.walk(start, |x| x < hi, 1.0, rng)).collect();
+        };
+        let mut out: Vec<(f64, bool)> = model(self.walk(first - step, |x| x >= lo, -1.0, rng))
+            .rev()
+            .collect();
+        for pair in known.windows(2) {
+            let mut x = pair[0];
+            out.push((x, true));
+            while x + step < pair[1] - 0.75 * step {
+                x += step;
+                out.push((x, false));
+            }
+        }
+        out.push((last, true));
+        let after = last + self.next_step(&mut false, rng);
+        out.extend(model(self.walk(after, |x| x < hi, 1.0, rng)));
+        out
+    }
+
+    /// Firings from `x` on in direction `dir` (±1) while `within`, a native step apart or,
+    /// with the ring's chance and never twice in a row, half a step.
+    fn walk(
+        &self,
+        mut x: f64,
+        within: impl Fn(f64) -> bool,
+        dir: f64,
+        rng: &mut ChaCha8Rng,
+    ) -> Vec<f64> {
+        let (mut out, mut after_half) = (Vec::new(), false);
+        while within(x) {
+            out.push(x);
+            x += dir * self.next_step(&mut after_half, rng);
+        }
+        out
+    }
+
+    /// The next step: half with the ring's chance unless the last one was half.
+    fn next_step(&self, after_half: &mut bool, rng: &mut ChaCha8Rng) -> f64 {
+        let half = !*after_half && rng.random::<f64>() < self.p_half;
+        *after_half = half;
+        if half {
+            0.5 * self.step
+        } else {
+            self.step
+        }
+    }
+}
+
 /// The return of `ring`'s firing at image coordinate `x` (columns) in `cell`: along its beam,
-/// on the plane through the cell's point with its normal.
+/// on the plane through the cell's point with its normal; with `path`, written in the scan's
+/// frame.
 fn fire(
-    proj: &Projection,
+    (proj, path): (&Projection, Option<SensorPath>),
     cell: usize,
     x: f64,
     range: f64,
@@ -136,7 +231,10 @@ fn fire(
         r if r.is_finite() && (r / range - 1.0).abs() <= PLANE_RANGE_TOLERANCE => r,
         _ => range,
     };
-    let xyz = d.map(|k| (r * k) as f32);
+    let seen = d.map(|k| r * k);
+    let xyz = path
+        .map_or(seen, |p| p.in_scan_frame(seen))
+        .map(|k| k as f32);
     (hypot(xyz[0] as f64, xyz[1] as f64) <= radius_m).then_some(RowFiring {
         xyz,
         hit: BeamHit {
@@ -145,6 +243,7 @@ fn fire(
             normal,
         },
         ring,
+        at_hidden_return: false,
     })
 }
 
@@ -163,7 +262,11 @@ mod tests {
         seed: u64,
     ) -> Vec<RowFiring> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        fire_rows(proj, cells, hidden, sensor, half, 50.0, &mut rng)
+        let hidden = HiddenReturns {
+            rings_of_cell: hidden.clone(),
+            columns_of_ring: HashMap::new(),
+        };
+        fire_rows((proj, None), cells, &hidden, sensor, half, 50.0, &mut rng)
     }
 
     /// A ring of the sensor: elevation (deg), vertical offset (m), native step (deg).
@@ -238,6 +341,36 @@ mod tests {
             "{} returns",
             fired.len()
         );
+    }
+
+    /// Where a ring hides real returns it fires at each of them, as the sensor did: at their
+    /// own columns, a half step among them included; over a gap of two steps between them (a
+    /// firing that returned nothing) once in the middle; past them at its whole steps (no
+    /// half steps drawn here) up to the object's ends, not before its first cell.
+    #[test]
+    fn a_ring_fires_at_the_returns_it_hides() {
+        let steps = RingSteps {
+            step: 1.0,
+            p_half: 0.0,
+        };
+        let known = [10.3, 11.3, 11.8, 12.8, 14.8, 15.8];
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let fired = steps.firings(&known, (8.0, 18.0), &mut rng);
+        let want = [
+            8.3, 9.3, 10.3, 11.3, 11.8, 12.8, 13.8, 14.8, 15.8, 16.8, 17.8,
+        ];
+        assert_eq!(fired.len(), want.len(), "{fired:?}");
+        for (&(f, at_return), w) in fired.iter().zip(want) {
+            assert!((f - w).abs() < 1e-9, "{fired:?}");
+            assert_eq!(at_return, known.contains(&w), "{fired:?}");
+        }
+        // Hiding none, from a phase within a step before the object.
+        let fired = steps.firings(&[], (8.0, 18.0), &mut rng);
+        assert!(
+            (7.0..8.0).contains(&fired[0].0) && fired.len() == 11,
+            "{fired:?}"
+        );
+        assert!(fired.iter().all(|f| !f.1));
     }
 
     /// Each return carries the ring whose turn fired it (the one whose beam is nearest its

@@ -33,6 +33,7 @@ use super::place::{fit_ground, free_space, Footprint, GroundPlane, Pose};
 use super::project::Projection;
 use super::record::{FailureRecord, ObjectRecord, PoseRecord, Rejection};
 use super::sample::{draw_objects, ObjectDraw};
+use super::sensor_view::SensorView;
 use super::shade::{object_intensity, Material, ScanIntensity};
 use super::surface::SurfaceSample;
 use super::ObjectSampling;
@@ -124,6 +125,11 @@ pub struct Workspace {
     /// The sweep's motion, where the run fits it (with effects, and in `raycast-moving`) and it
     /// explains the rings: the sensor wrote its returns in the order it fired them.
     motion: Option<rings::SweepMotion>,
+    /// The range image's scan as the sensor saw it, with effects where the motion explains
+    /// the rings (`sensor_view`).
+    view: SensorView,
+    /// Whether `view` is this scan's.
+    viewed: bool,
     /// The placed vertices of the proposal being checked.
     placed: Vec<[f64; 3]>,
     /// The range image's surface sampling buffers.
@@ -206,6 +212,7 @@ impl Workspace {
         self.index.rebuild(points, labels, ctx.surfaces, ctx.rules);
         self.effects = None;
         self.motion = None;
+        self.viewed = false;
         let wanted = !ctx.sensor_effects.is_none();
         let on_objects = ctx.sensor_effects == SensorEffects::ScanObjects;
         // The effects are read off the scan itself, ring by ring (range noise on its ground).
@@ -252,19 +259,27 @@ impl Workspace {
                 // The image's rows are not the rings: with effects, its points go on the beams
                 // of the rings they are written in (a firing-order scan's already take its
                 // firings' beams).
+                // Where the sweep's motion explains the rings, the image is built as the sensor
+                // saw the scan, so that its objects hide what the sensor's own rays would.
                 if let (Some(e), Some(s), None) = (&mut self.effects, &self.sensor, &self.firing) {
                     let motion = rings::sweep_motion(points, s);
                     self.motion = motion.clone().filter(|m| m.explains_the_rings());
                     e.on_rings = Some(on_rings(e, s, motion));
+                    if let Some(m) = &self.motion {
+                        self.view.rebuild(points, m.path());
+                        self.viewed = true;
+                    }
                 }
                 let layer = self.range_image.as_mut().expect("just made");
-                layer.reset(self.firing.is_some());
+                let path = self.viewed.then(|| self.view.path());
+                layer.reset(self.firing.is_some(), path);
                 Layer::RangeImage {
                     layer,
                     angles,
                     samples,
                     sensor: self.sensor.as_ref(),
                     firing: self.firing.as_ref(),
+                    view: self.viewed.then_some(&self.view),
                 }
             }
             SamplingMode::Raycast | SamplingMode::RaycastMoving => {
@@ -534,7 +549,7 @@ fn reproject_and_shade(
                     let radius = ctx.rules.radius_m;
                     let mut noisy = add_range_noise(shaded, &beams, &e.range_noise, radius, rng);
                     if layer.emits_at_model_azimuths() {
-                        jitter_azimuths(&mut noisy, &e.azimuth_jitter, rng);
+                        jitter_azimuths(&mut noisy, &beams.on_scan_firings, &e.azimuth_jitter, rng);
                     }
                     if let Some(rings) = &e.on_rings {
                         put_on_rings(&mut noisy, rings, rng);
@@ -549,9 +564,18 @@ fn reproject_and_shade(
 
 /// Each object point turned about the sensor's axis by N(0, σ of its ring) degrees
 /// (`effects::AzimuthJitter`), one draw per point in emission order: its range and elevation
-/// stay, its azimuth strays from the model's even step as the scan's own returns do.
-fn jitter_azimuths(shaded: &mut ShadedObject, jitter: &AzimuthJitter, rng: &mut ChaCha8Rng) {
-    for (p, &ring) in shaded.points.iter_mut().zip(&shaded.rings) {
+/// stay, its azimuth strays from the model's even step as the scan's own returns do. A point
+/// on one of the scan's own firings (`on_scan_firings`) already strays as they do, and stays.
+fn jitter_azimuths(
+    shaded: &mut ShadedObject,
+    on_scan_firings: &[bool],
+    jitter: &AzimuthJitter,
+    rng: &mut ChaCha8Rng,
+) {
+    for (k, (p, &ring)) in shaded.points.iter_mut().zip(&shaded.rings).enumerate() {
+        if on_scan_firings.get(k) == Some(&true) {
+            continue;
+        }
         let sigma = jitter.sigma_deg.get(ring as usize).copied().unwrap_or(0.0);
         let (s, c) = crate::math::sin_cos(crate::math::gaussian(rng, sigma).to_radians());
         let (x, y) = (p[0] as f64, p[1] as f64);

@@ -17,7 +17,7 @@
 mod clusters;
 mod motion;
 
-pub use motion::{sweep_motion, SweepMotion};
+pub use motion::{sweep_motion, SensorPath, SweepMotion};
 
 use crate::error::{Error, Result};
 use crate::io::Point;

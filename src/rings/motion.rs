@@ -90,6 +90,15 @@ impl SweepMotion {
         [(x - o[0]) as f32, (y - o[1]) as f32, p[2], p[3]]
     }
 
+    /// The sensor's path over the turn, without the rings: what maps points between the
+    /// scan's frame and the sensor's view.
+    pub fn path(&self) -> SensorPath {
+        SensorPath {
+            cut_deg: self.cut_deg,
+            motion: self.motion(),
+        }
+    }
+
     fn motion(&self) -> [f64; 4] {
         [
             self.start_m[0],
@@ -108,6 +117,47 @@ impl SweepMotion {
             .map(|[theta, h]| (s.el - theta - h * s.u).abs())
             .fold(f64::INFINITY, f64::min)
             .to_degrees()
+    }
+}
+
+/// Where the sensor was over its turn (`SweepMotion::path`): a point of the scan's frame seen
+/// from where the sensor was when it fired at it, and back. Seen so, the whole sweep is one
+/// view from one origin, each return on the ray that fired it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorPath {
+    cut_deg: f64,
+    motion: [f64; 4],
+}
+
+impl SensorPath {
+    /// The point (x, y, z) of the scan's frame less where the sensor was when it fired at it
+    /// (as `SweepMotion::seen_from_sensor`).
+    pub fn seen(&self, p: [f64; 3]) -> [f64; 3] {
+        if p == [0.0; 3] {
+            return p;
+        }
+        let (o, _) = firing(p[0], p[1], self.cut_deg, self.motion);
+        [p[0] - o[0], p[1] - o[1], p[2]]
+    }
+
+    /// The inverse of `seen`: a point seen from the sensor, fired at its own azimuth, put in
+    /// the scan's frame.
+    pub fn in_scan_frame(&self, q: [f64; 3]) -> [f64; 3] {
+        let o = self.sensor_at(q);
+        [q[0] + o[0], q[1] + o[1], q[2]]
+    }
+
+    /// Where the sensor was (in the scan's frame, at its height) when it fired along the
+    /// direction `d` seen from it.
+    pub fn sensor_at(&self, d: [f64; 3]) -> [f64; 3] {
+        let o = position(atan2(d[1], d[0]).to_degrees(), self.cut_deg, self.motion);
+        [o[0], o[1], 0.0]
+    }
+
+    /// The farthest the sensor was from the scan's origin during the turn, m.
+    pub fn reach_m(&self) -> f64 {
+        let [x, y, dx, dy] = self.motion;
+        hypot(x, y).max(hypot(x + dx, y + dy))
     }
 }
 
@@ -372,6 +422,37 @@ mod tests {
         // origin is 9.6 m behind it.
         let p = m.seen_from_sensor(&[-10.0, -0.001, -1.0, 0.5]);
         assert!((p[0] + 9.6).abs() < 1e-3, "{p:?}");
+    }
+
+    /// KITTI 00/000000's motion: a point seen from the sensor and put back in the scan's frame
+    /// is where it was (within a millimetre: two fixed-point steps at 3 m), `seen` agrees with
+    /// `seen_from_sensor`, and the sensor for a direction is the one that fired along it.
+    #[test]
+    fn the_sensors_view_and_the_scans_frame_are_inverse() {
+        let m = SweepMotion {
+            cut_deg: -180.0,
+            start_m: [0.40307808, 0.0030665],
+            per_turn_m: [-0.80731628, -0.03965817],
+            residual_deg: 0.0,
+            static_residual_deg: 1.0,
+            rings: vec![[0.0, 0.0]],
+        };
+        let path = m.path();
+        assert!((path.reach_m() - m.reach_m()).abs() < 1e-12);
+        for (k, r) in (0..72).flat_map(|k| [(k, 3.0), (k, 12.0), (k, 48.0)]) {
+            let a = (k as f64 * 5.0 + 0.3).to_radians();
+            let p = [r * a.cos(), r * a.sin(), -1.2];
+            let q = path.seen(p);
+            let f = m.seen_from_sensor(&[p[0] as f32, p[1] as f32, p[2] as f32, 0.0]);
+            assert!((q[0] - f[0] as f64).abs() < 1e-5 && (q[1] - f[1] as f64).abs() < 1e-5);
+            let back = path.in_scan_frame(q);
+            let err = (back[0] - p[0]).hypot(back[1] - p[1]);
+            assert!(err < 1e-3, "{p:?}: back at {back:?}");
+            // The sensor that fired along q, plus q, is the point.
+            let o = path.sensor_at(q);
+            assert!((o[0] + q[0] - back[0]).abs() < 1e-12 && o[2] == 0.0);
+        }
+        assert_eq!(path.seen([0.0; 3]), [0.0; 3]);
     }
 
     #[test]

@@ -621,6 +621,35 @@ pub fn moved_sensor(points: &[[f32; 4]], start: [f64; 2], per_turn: [f64; 2]) ->
         .collect()
 }
 
+/// Rewrite a scan as a sensor moving `per_turn` (m) over its turn from the back would have
+/// stored it: each point seen from where the sensor was at its firing, in one frame (the
+/// points' order, and so their rings, kept).
+pub fn move_sensor(bin: &Path, start: [f64; 2], per_turn: [f64; 2]) {
+    let moved = moved_sensor(&lidar_ood::io::read_scan(bin).unwrap(), start, per_turn);
+    lidar_ood::io::write_scan(bin, &moved).unwrap();
+}
+
+/// The `.bin` files below `dir`, sorted.
+pub fn walk_bins(dir: &Path) -> Vec<PathBuf> {
+    (snapshot(dir).into_keys())
+        .filter(|p| p.extension().is_some_and(|x| x == "bin"))
+        .map(|p| dir.join(p))
+        .collect()
+}
+
+/// The azimuth (degrees) the sensor of `moved_sensor` fired at to return `p`: seen from where
+/// it was at that firing, by fixed-point steps from the point's own azimuth (worked out here
+/// from the motion a test gave it, not from the generator's fit).
+pub fn fired_azimuth_deg(p: &[f32; 4], start: [f64; 2], per_turn: [f64; 2]) -> f64 {
+    let (x, y) = (p[0] as f64, p[1] as f64);
+    let mut a = y.atan2(x);
+    for _ in 0..4 {
+        let t = (a.to_degrees() + 180.0).rem_euclid(360.0) / 360.0;
+        a = (y - start[1] - t * per_turn[1]).atan2(x - start[0] - t * per_turn[0]);
+    }
+    a.to_degrees()
+}
+
 /// Turns of a scan stored ring by ring (KITTI), unfolded here without the generator's code: a
 /// point starts a new turn where its azimuth, counter-clockwise in [0°, 360°), falls back by
 /// more than 20° from the point before. Each point's turn.
