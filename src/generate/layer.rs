@@ -1,6 +1,7 @@
 //! The object layer of the run's sampling mode: where the placed objects win over the scan.
 //! `range-image` (§4) judges that on the H x W range image, from the meshes' dense surface
-//! samples; `raycast` on the scan's native grid, one ray per cell and firing (`native`).
+//! samples (with effects, where the sweep's motion explains the rings, in the sensor's view:
+//! `sensor_view`); `raycast` on the scan's native grid, one ray per cell and firing (`native`).
 
 use std::collections::HashMap;
 

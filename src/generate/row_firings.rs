@@ -2,11 +2,12 @@
 //! steps"): the paper's image emits one point per cell, at the centre of its even W columns; a
 //! real ring fires at its own native step and now and then half a step after the last (a phase
 //! shift of its firings). With effects, an object's cells are walked ring by ring (each ring
-//! through the cells its beam crosses) from a random phase, one firing a native step after the last, or half a step
-//! with the ring's own chance (`effects::HalfSteps`, never two in a row); a firing whose
-//! azimuth falls in one of the object's cells returns from it, on the cell's surface (the plane
-//! through its point with its normal), so a cell may return twice or not at all, as the
-//! sensor's firings fall.
+//! through the cells whose returns it hides, or that its beam crosses): at each real return the
+//! ring hides (the sensor's own firing there) and outwards from them one firing a native step
+//! after the last, or half a step with the ring's own chance (`effects::HalfSteps`, never two
+//! in a row); a ring that hides none from a random phase. A firing whose azimuth falls in one
+//! of the object's cells returns from it, on the cell's surface (the plane through its point
+//! with its normal), so a cell may return twice or not at all, as the sensor's firings fall.
 
 use std::collections::HashMap;
 
@@ -45,9 +46,9 @@ pub struct HiddenReturns {
 const PLANE_RANGE_TOLERANCE: f64 = 0.05;
 
 /// Every return of one object's final `cells` (cell, range, normal), ring by ring, columns in
-/// image order, each ring from one phase draw and one draw a firing; returns past `radius_m`
+/// image order, each ring fired by `RingSteps::firings`; returns past `radius_m`
 /// (horizontally, as written) are not emitted. `hidden` gives, for a cell that hides real
-/// returns, their rings. With `path` the image is the sensor's view along it, and each return
+/// returns, their rings, and each ring's hidden returns' columns. With `path` the image is the sensor's view along it, and each return
 /// is written back in the scan's frame.
 pub fn fire_rows(
     (proj, path): (&Projection, Option<SensorPath>),
@@ -145,11 +146,11 @@ struct RingSteps {
 
 impl RingSteps {
     /// The columns the ring fires at over `[lo, hi)`, ascending, each with whether it is a
-    /// hidden return's. Where it hides real returns
-    /// (`known`, their columns, ascending) it fires at each of them, as the sensor did, and
-    /// from them on outwards at its own steps; between two of them more than 1.75 steps apart
-    /// (firings that returned nothing), a whole step at a time. Where it hides none, from a
-    /// uniform phase before `lo`. Draws are taken only for the steps outwards.
+    /// hidden return's. Where it hides real returns (`known`, their columns, ascending) it
+    /// fires at each of them, as the sensor did, and from them on outwards at its own steps;
+    /// between two of them more than 1.75 steps apart (firings that returned nothing), a whole
+    /// step at a time, without draws. Where it hides none, from a uniform phase (one draw)
+    /// before `lo`.
     fn firings(
         &self,
         known: &[f64],
