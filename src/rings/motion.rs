@@ -63,11 +63,7 @@ impl SweepMotion {
 
     /// The farthest the sensor was from the scan's origin during the turn, m.
     pub fn reach_m(&self) -> f64 {
-        let end = [
-            self.start_m[0] + self.per_turn_m[0],
-            self.start_m[1] + self.per_turn_m[1],
-        ];
-        hypot(self.start_m[0], self.start_m[1]).max(hypot(end[0], end[1]))
+        self.path().reach_m()
     }
 
     /// Where the sensor was (horizontally, in the scan's frame) when it fired at azimuth
